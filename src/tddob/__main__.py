@@ -1,0 +1,5 @@
+import sys
+
+from tddob.cli import main
+
+sys.exit(main())

@@ -1,0 +1,106 @@
+"""The project's error tree.
+
+Every error tddob raises on purpose derives from :class:`TddobError`, and also from
+the built-in exception that fits, so ``except ValueError`` keeps working for callers
+that do not know tddob. Messages are one line: the parameter, what was expected, and
+what arrived (and the valid choices where there is a list).
+"""
+
+from __future__ import annotations
+
+import difflib
+from collections.abc import Iterable
+
+__all__ = [
+    "TddobError",
+    "ConfigError",
+    "ShapeError",
+    "UnknownNameError",
+    "DependencyMissingError",
+    "URDFError",
+    "URDFNotFoundError",
+    "URDFParseError",
+    "URDFStructureError",
+    "FloatingBaseError",
+    "NoMovableJointError",
+    "MimicJointError",
+    "InertialError",
+    "SingularMassMatrixError",
+    "ReferenceLimitError",
+    "SimulationError",
+    "closest_first",
+]
+
+
+class TddobError(Exception):
+    """Root of every error tddob raises on purpose."""
+
+
+class ConfigError(TddobError, ValueError):
+    """A parameter has the wrong value (range, sign, finiteness, choice)."""
+
+
+class ShapeError(ConfigError):
+    """An array has the wrong shape."""
+
+
+class UnknownNameError(TddobError, LookupError):
+    """A name (robot, controller, frame, joint, ...) that does not exist."""
+
+    def __str__(self) -> str:  # LookupError's KeyError-like quoting is not wanted
+        return str(self.args[0]) if self.args else ""
+
+
+class DependencyMissingError(TddobError, ImportError):
+    """An optional dependency is not installed; the message names the extra."""
+
+
+class URDFError(TddobError, ValueError):
+    """A robot description that tddob cannot or will not load."""
+
+
+class URDFNotFoundError(URDFError, FileNotFoundError):
+    """The URDF file does not exist."""
+
+
+class URDFParseError(URDFError):
+    """The URDF is not well-formed XML, or is not a URDF at all."""
+
+
+class URDFStructureError(URDFError):
+    """The kinematic tree is broken (missing links, cycles, duplicate names, ...)."""
+
+
+class FloatingBaseError(URDFStructureError):
+    """The root joint is floating or planar: tddob handles fixed-base arms only."""
+
+
+class NoMovableJointError(URDFStructureError):
+    """The model has no revolute, continuous or prismatic joint."""
+
+
+class MimicJointError(URDFStructureError):
+    """Mimic joints are refused (a mimic couples joints that tddob controls independently)."""
+
+
+class InertialError(URDFError):
+    """A link's mass or inertia is non-finite, negative, or not positive semi-definite."""
+
+
+class SingularMassMatrixError(URDFError):
+    """M(q) is singular: some movable subtree carries no mass."""
+
+
+class ReferenceLimitError(ConfigError):
+    """A reference trajectory leaves the joint limits."""
+
+
+class SimulationError(TddobError, RuntimeError):
+    """A simulation could not be set up or carried out."""
+
+
+def closest_first(name: str, choices: Iterable[str]) -> list[str]:
+    """Return ``choices`` sorted with the closest matches to ``name`` first."""
+    choices = list(choices)
+    close = difflib.get_close_matches(name, choices, n=len(choices), cutoff=0.0)
+    return close + [c for c in choices if c not in close]

@@ -1,0 +1,330 @@
+"""A fixed-base robot arm: a Pinocchio model behind a small, checked API.
+
+The Robot is the *plant's* truth: M(q) by CRBA, h(q, v) by RNEA, forward dynamics by
+ABA. Controllers never receive it (see ``tddob.controllers.base``).
+
+Configurations ``q`` are Pinocchio configurations, shape (nq,); velocities,
+accelerations and torques are (nv,). For a continuous joint nq = 2 (cos, sin) while
+nv = 1; :meth:`Robot.coordinates` / :meth:`Robot.configuration` convert to and from the
+(nv,) joint coordinates that encoders, controllers and references use.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+
+from tddob import _validate as val
+from tddob.errors import (
+    ConfigError,
+    SingularMassMatrixError,
+    UnknownNameError,
+    URDFParseError,
+    closest_first,
+)
+from tddob.urdf_check import UrdfSource, check_urdf, read_urdf
+
+__all__ = ["Robot", "Payload"]
+
+
+@dataclass(frozen=True)
+class Payload:
+    """A rigid payload attached to a frame (model mismatch for the plant).
+
+    Attributes:
+        mass: [kg], > 0.
+        frame: the frame it is fixed to.
+        com: (3,) its centre of mass in that frame [m].
+        inertia: (3, 3) its rotational inertia about its COM [kg m^2] (PSD).
+    """
+
+    mass: float
+    frame: str
+    com: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    inertia: tuple[tuple[float, ...], ...] = ((0.0, 0.0, 0.0),) * 3
+
+
+class Robot:
+    """A fixed-base arm loaded from a URDF (use :meth:`from_urdf` or :meth:`from_name`).
+
+    Attributes:
+        name: the catalog name, or the URDF's robot name.
+        model: the Pinocchio model (after locking joints).
+        data: a Pinocchio data for it (the methods below use it; not thread-safe).
+        nq, nv: configuration and velocity dimensions.
+        joint_names: (nv-ordered) names of the movable joints.
+        source: the URDF text and its origin; package_dirs: where meshes resolve.
+        locked_joints: joints locked at their neutral value.
+        variant: a short description of applied model variants ('' for the nominal arm).
+    """
+
+    def __init__(self, model: pin.Model, *, name: str, source: UrdfSource,
+                 package_dirs: Sequence[str] = (), locked_joints: Sequence[str] = (),
+                 variant: str = "") -> None:
+        self.model = model
+        self.data = model.createData()
+        self.name = name
+        self.source = source
+        self.package_dirs = tuple(str(p) for p in package_dirs)
+        self.locked_joints = tuple(locked_joints)
+        self.variant = variant
+        self._check_mass_matrix()
+
+    # ------------------------------------------------------------------ loading
+    @classmethod
+    def from_urdf(cls, path_or_xml: str | Path, *, package_dirs: Sequence[str | Path] | None = None,
+                  locked_joints: Sequence[str] | None = None, name: str | None = None) -> Robot:
+        """Load and validate a fixed-base arm.
+
+        Args:
+            path_or_xml: a URDF file path, or the URDF text itself.
+            package_dirs: folders that ``package://`` mesh paths resolve against
+                (only needed for drawing; defaults to the URDF's folder).
+            locked_joints: joint names to lock at their neutral value (e.g. fingers).
+            name: the robot's name (defaults to the URDF's ``<robot name>``).
+
+        Raises:
+            URDFError: a subclass naming the file and the offending element.
+            UnknownNameError: a locked joint that does not exist.
+        """
+        source = read_urdf(path_or_xml)
+        locked = tuple(locked_joints or ())
+        check_urdf(source, locked)
+        try:
+            full = pin.buildModelFromXML(source.xml)
+        except (ValueError, RuntimeError) as e:
+            raise URDFParseError(f"{source.label}: Pinocchio refused it ({e})") from e
+        model = _lock(full, locked, source.label)
+        if package_dirs is None:
+            package_dirs = [str(source.path.parent)] if source.path is not None else []
+        return cls(model, name=name or full.name or "robot", source=source,
+                   package_dirs=[str(p) for p in package_dirs], locked_joints=locked)
+
+    @classmethod
+    def from_name(cls, name: str, *, locked_joints: Sequence[str] | None = None) -> Robot:
+        """Load a robot by catalog name (``tddob robots`` lists them)."""
+        from tddob import catalog
+
+        e = catalog.entry(name)
+        locked = e.locked_joints if locked_joints is None else tuple(locked_joints)
+        return cls.from_urdf(e.path(), package_dirs=e.package_dirs(), locked_joints=locked,
+                             name=e.name)
+
+    # --------------------------------------------------------------- structure
+    @property
+    def nq(self) -> int:
+        return int(self.model.nq)
+
+    @property
+    def nv(self) -> int:
+        return int(self.model.nv)
+
+    @property
+    def joint_names(self) -> list[str]:
+        return [self.model.names[j] for j in range(1, self.model.njoints)]
+
+    @property
+    def frame_names(self) -> list[str]:
+        return [f.name for f in self.model.frames]
+
+    @property
+    def continuous_mask(self) -> np.ndarray:
+        """(nv,) True where the joint is continuous (nq = 2, nv = 1)."""
+        mask = np.zeros(self.nv, dtype=bool)
+        for j in range(1, self.model.njoints):
+            jm = self.model.joints[j]
+            if jm.nq != jm.nv:
+                mask[jm.idx_v: jm.idx_v + jm.nv] = True
+        return mask
+
+    @property
+    def position_limits(self) -> tuple[np.ndarray, np.ndarray]:
+        """(lower, upper), each (nv,) in joint coordinates; ±inf for continuous joints."""
+        lo = np.full(self.nv, -np.inf)
+        hi = np.full(self.nv, np.inf)
+        for j in range(1, self.model.njoints):
+            jm = self.model.joints[j]
+            if jm.nq == jm.nv:
+                sq, sv = slice(jm.idx_q, jm.idx_q + jm.nq), slice(jm.idx_v, jm.idx_v + jm.nv)
+                lo[sv] = self.model.lowerPositionLimit[sq]
+                hi[sv] = self.model.upperPositionLimit[sq]
+        # URDFs without a usable <limit> give Pinocchio's huge defaults, or lower == upper
+        # (a range that would pin the joint): report both as unlimited
+        none = (lo < -1e10) | (hi > 1e10) | (lo >= hi)
+        lo[none] = -np.inf
+        hi[none] = np.inf
+        return lo, hi
+
+    @property
+    def velocity_limits(self) -> np.ndarray:
+        """(nv,) [rad/s or m/s]; inf where the URDF gives none (0 or missing)."""
+        v = np.array(self.model.velocityLimit, dtype=float)
+        v[(v <= 0) | (v > 1e10)] = np.inf
+        return v
+
+    @property
+    def effort_limits(self) -> np.ndarray:
+        """(nv,) [N m or N]; inf where the URDF gives none (0 or missing)."""
+        e = np.array(self.model.effortLimit, dtype=float)
+        e[(e <= 0) | (e > 1e10)] = np.inf
+        return e
+
+    # ------------------------------------------------------------- configurations
+    def neutral(self) -> np.ndarray:
+        """The neutral configuration, (nq,)."""
+        return pin.neutral(self.model)
+
+    def coordinates(self, q: np.ndarray) -> np.ndarray:
+        """Joint coordinates (nv,) of a configuration (nq,) (angles for continuous joints)."""
+        return pin.difference(self.model, pin.neutral(self.model), self._q(q))
+
+    def configuration(self, theta: Any) -> np.ndarray:
+        """The configuration (nq,) of joint coordinates theta (nv,)."""
+        theta = val.finite_array("theta", theta, (self.nv,))
+        return pin.integrate(self.model, pin.neutral(self.model), theta)
+
+    def random_coordinates(self, rng: np.random.Generator) -> np.ndarray:
+        """Uniform joint coordinates (nv,) inside the limits ([-pi, pi] where unlimited)."""
+        lo, hi = self.position_limits
+        lo = np.where(np.isfinite(lo), lo, -np.pi)
+        hi = np.where(np.isfinite(hi), hi, np.pi)
+        return rng.uniform(lo, hi)
+
+    def random_configuration(self, rng: np.random.Generator) -> np.ndarray:
+        """A configuration (nq,) uniform inside the joint limits, drawn from ``rng``."""
+        return self.configuration(self.random_coordinates(rng))
+
+    # ------------------------------------------------------------------ dynamics
+    def mass_matrix(self, q: Any) -> np.ndarray:
+        """M(q), (nv, nv), by CRBA, symmetrised (Pinocchio fills the upper triangle)."""
+        M = pin.crba(self.model, self.data, self._q(q))
+        return np.triu(M) + np.triu(M, 1).T
+
+    def nonlinear_effects(self, q: Any, v: Any) -> np.ndarray:
+        """h(q, v) = C(q, v) v + G(q), (nv,), by RNEA with zero acceleration."""
+        return pin.nonLinearEffects(self.model, self.data, self._q(q), self._v(v, "v")).copy()
+
+    def gravity(self, q: Any) -> np.ndarray:
+        """G(q), (nv,) [N m]."""
+        return pin.computeGeneralizedGravity(self.model, self.data, self._q(q)).copy()
+
+    def forward_dynamics(self, q: Any, v: Any, tau: Any) -> np.ndarray:
+        """q̈ = M(q)^-1 (tau - h(q, v)), (nv,), by ABA."""
+        return pin.aba(self.model, self.data, self._q(q), self._v(v, "v"),
+                       self._v(tau, "tau")).copy()
+
+    def inverse_dynamics(self, q: Any, v: Any, a: Any) -> np.ndarray:
+        """tau = M(q) a + h(q, v), (nv,), by RNEA."""
+        return pin.rnea(self.model, self.data, self._q(q), self._v(v, "v"),
+                        self._v(a, "a")).copy()
+
+    # ------------------------------------------------------------------ variants
+    def with_payload(self, mass: float, frame: str | None = None, *,
+                     com: Sequence[float] = (0.0, 0.0, 0.0),
+                     inertia: Any = None) -> Robot:
+        """A new Robot carrying a rigid payload at ``frame`` (default: the last frame).
+
+        The payload's spatial inertia is expressed in the frame's parent joint and added
+        to that joint's body in the Pinocchio model (the URDF text is left as it was).
+        """
+        mass = val.positive_scalar("mass", mass)
+        com_arr = val.finite_array("com", com, (3,))
+        I = val.finite_array("inertia", np.zeros((3, 3)) if inertia is None else inertia, (3, 3))
+        if np.min(np.linalg.eigvalsh(0.5 * (I + I.T))) < -1e-12:
+            raise ConfigError(f"inertia: expected a positive semi-definite (3, 3), got {I.tolist()}")
+        frame = frame if frame is not None else self.model.frames[len(self.model.frames) - 1].name
+        if not self.model.existFrame(frame):
+            names = closest_first(frame, self.frame_names)
+            raise UnknownNameError(
+                f"frame: unknown frame {frame!r}; frames (closest first): {', '.join(names[:12])}")
+        f = self.model.frames[self.model.getFrameId(frame)]
+        model = pin.Model(self.model)
+        body = pin.Inertia(mass, com_arr, 0.5 * (I + I.T))
+        model.inertias[f.parentJoint] = model.inertias[f.parentJoint] + f.placement.act(body)
+        tag = f"payload {mass:g} kg at {frame}"
+        return Robot(model, name=self.name, source=self.source, package_dirs=self.package_dirs,
+                     locked_joints=self.locked_joints, variant=_join(self.variant, tag))
+
+    def with_scaled_inertia(self, scale: Any) -> Robot:
+        """A new Robot whose link masses and inertias are scaled (scalar or per joint).
+
+        Body i (the one moved by joint i) gets mass and rotational inertia times
+        ``scale[i]``, its COM unchanged; edited in the Pinocchio model.
+        """
+        s = val.joint_vector("scale", scale, self.model.njoints - 1, minimum=0.0, strict=True)
+        model = pin.Model(self.model)
+        for j in range(1, model.njoints):
+            Y = model.inertias[j]
+            model.inertias[j] = pin.Inertia(Y.mass * s[j - 1], Y.lever, Y.inertia * s[j - 1])
+        tag = f"inertia x{s[0]:g}" if np.all(s == s[0]) else f"inertia x{np.round(s, 3).tolist()}"
+        return Robot(model, name=self.name, source=self.source, package_dirs=self.package_dirs,
+                     locked_joints=self.locked_joints, variant=_join(self.variant, tag))
+
+    # ------------------------------------------------------------------ helpers
+    def describe(self) -> dict[str, Any]:
+        """A JSON-ready summary (DOF, joints, limits)."""
+        lo, hi = self.position_limits
+
+        def fin(x: np.ndarray) -> list[float | None]:
+            return [float(v) if np.isfinite(v) else None for v in x]
+
+        return {
+            "name": self.name, "variant": self.variant, "nq": self.nq, "nv": self.nv,
+            "joints": self.joint_names, "locked_joints": list(self.locked_joints),
+            "position_lower": fin(lo), "position_upper": fin(hi),
+            "velocity_limit": fin(self.velocity_limits), "effort_limit": fin(self.effort_limits),
+            "continuous": self.continuous_mask.tolist(),
+            "total_mass": float(sum(Y.mass for Y in self.model.inertias)),
+        }
+
+    def __repr__(self) -> str:
+        v = f", {self.variant}" if self.variant else ""
+        return f"Robot({self.name!r}, nq={self.nq}, nv={self.nv}{v})"
+
+    def _q(self, q: Any) -> np.ndarray:
+        return val.finite_array("q", q, (self.nq,))
+
+    def _v(self, v: Any, name: str) -> np.ndarray:
+        return val.finite_array(name, v, (self.nv,))
+
+    def _check_mass_matrix(self) -> None:
+        rng = np.random.default_rng(0)
+        for k in range(4):
+            q = self.neutral() if k == 0 else self.random_configuration(rng)
+            M = self.mass_matrix(q)
+            d = np.diag(M)
+            scale = max(float(np.max(d)), 1e-300)
+            try:
+                L = np.linalg.cholesky(M)
+                ok = float(np.min(np.diag(L)) ** 2) > 1e-12 * scale
+            except np.linalg.LinAlgError:
+                ok = False
+            if not ok:
+                bad = [self.joint_names[i] for i in range(self.nv) if d[i] <= 1e-12 * scale]
+                what = f" (no mass moved by {bad})" if bad else ""
+                raise SingularMassMatrixError(
+                    f"{self.source.label}: M(q) is singular at q = {np.round(q, 4).tolist()}{what}: "
+                    "some movable subtree carries no mass")
+
+
+def _join(a: str, b: str) -> str:
+    return f"{a}; {b}" if a else b
+
+
+def _lock(model: pin.Model, locked: Sequence[str], label: str) -> pin.Model:
+    if not locked:
+        return model
+    ids = []
+    for name in locked:
+        if not model.existJointName(name):
+            names = closest_first(name, [model.names[j] for j in range(1, model.njoints)])
+            raise UnknownNameError(
+                f"locked_joints: {label} has no joint {name!r}; joints (closest first): "
+                f"{', '.join(names)}")
+        ids.append(model.getJointId(name))
+    return pin.buildReducedModel(model, ids, pin.neutral(model))
