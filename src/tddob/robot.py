@@ -236,7 +236,8 @@ class Robot:
         com_arr = val.finite_array("com", com, (3,))
         I = val.finite_array("inertia", np.zeros((3, 3)) if inertia is None else inertia, (3, 3))
         if np.min(np.linalg.eigvalsh(0.5 * (I + I.T))) < -1e-12:
-            raise ConfigError(f"inertia: expected a positive semi-definite (3, 3), got {I.tolist()}")
+            raise ConfigError(
+                f"inertia: expected a positive semi-definite (3, 3), got {I.tolist()}")
         frame = frame if frame is not None else self.model.frames[len(self.model.frames) - 1].name
         if not self.model.existFrame(frame):
             names = closest_first(frame, self.frame_names)
@@ -308,8 +309,8 @@ class Robot:
                 bad = [self.joint_names[i] for i in range(self.nv) if d[i] <= 1e-12 * scale]
                 what = f" (no mass moved by {bad})" if bad else ""
                 raise SingularMassMatrixError(
-                    f"{self.source.label}: M(q) is singular at q = {np.round(q, 4).tolist()}{what}: "
-                    "some movable subtree carries no mass")
+                    f"{self.source.label}: M(q) is singular at q = "
+                    f"{np.round(q, 4).tolist()}{what}: some movable subtree carries no mass")
 
 
 def _join(a: str, b: str) -> str:

@@ -17,7 +17,7 @@ import json
 import pkgutil
 import sys
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, NoReturn
 
 from tddob import __version__
 from tddob.errors import TddobError
@@ -26,7 +26,7 @@ __all__ = ["main", "build_parser", "emit_json"]
 
 
 class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # argparse's usage errors: also one line, exit 2
+    def error(self, message: str) -> NoReturn:  # argparse's usage errors: also one line, exit 2
         self.exit(2, f"tddob: error: {message}\n")
 
 

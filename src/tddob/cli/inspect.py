@@ -1,0 +1,105 @@
+"""``tddob inspect NAME|PATH``: DOF, joints, limits, M̂ of each extractor and its TDE check."""
+
+from __future__ import annotations
+
+import argparse
+import os
+from typing import Any
+
+import numpy as np
+
+
+def register(sub: Any) -> None:
+    p = sub.add_parser("inspect", help="DOF, joints, limits, M̂ extractors, TDE condition",
+                       description="Load a robot (catalog name or URDF path) and report its "
+                       "joints, limits, the constant M̂ of every extractor and the TDE "
+                       "condition rho(I - M(q)^-1 M̂) < 1 of each.")
+    p.add_argument("robot", help="a name from `tddob robots` or a URDF file path")
+    p.add_argument("--package-dir", action="append", default=None,
+                   help="folder that package:// resolves against (repeatable)")
+    p.add_argument("--lock", action="append", default=None, metavar="JOINT",
+                   help="lock a joint at its neutral value (repeatable)")
+    p.add_argument("--samples", type=int, default=1000,
+                   help="configurations sampled for the TDE condition (default 1000)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--json", action="store_true", help="machine-readable output")
+    p.set_defaults(func=run)
+
+
+def load_robot(spec: str, package_dirs: list[str] | None = None,
+               locked: list[str] | None = None) -> Any:
+    """A Robot from a catalog name or a URDF path (the CLI's common loader)."""
+    from tddob import catalog
+    from tddob.robot import Robot
+
+    if spec in catalog.CATALOG:
+        return Robot.from_name(spec, locked_joints=locked)
+    if os.path.sep in spec or spec.endswith((".urdf", ".xml")) or os.path.exists(spec):
+        return Robot.from_urdf(spec, package_dirs=package_dirs, locked_joints=locked)
+    return Robot.from_name(spec)  # raises UnknownNameError with the closest names
+
+
+def inspect_robot(robot: Any, *, samples: int = 1000, seed: int = 0) -> dict[str, Any]:
+    """The JSON-ready inspection of a Robot (the keys are documented in the README)."""
+    from tddob import inertia
+    from tddob.errors import ConfigError
+
+    out = robot.describe()
+    extractors: dict[str, Any] = {}
+    for name in inertia.EXTRACTORS:
+        try:
+            M = inertia.extract(name, robot)
+        except ConfigError as e:
+            extractors[name] = {"error": str(e)}
+            continue
+        rep = inertia.tde_condition(robot, M, n=samples, seed=seed)
+        entry: dict[str, Any] = {"Mhat": M.tolist(), "tde": rep.to_dict()}
+        for side in ("both", "upper"):
+            try:
+                entry[f"tde_safe_alpha_{side}"] = inertia.safe_alpha(rep, side=side)
+            except ConfigError:
+                entry[f"tde_safe_alpha_{side}"] = None
+        extractors[name] = entry
+    out["extractors"] = extractors
+    return out
+
+
+def run(args: argparse.Namespace) -> int:
+    from tddob.cli import emit_json
+
+    robot = load_robot(args.robot, args.package_dir, args.lock)
+    info = inspect_robot(robot, samples=args.samples, seed=args.seed)
+    if args.json:
+        emit_json(info)
+        return 0
+    print(f"{info['name']}: nq = {info['nq']}, nv = {info['nv']}, total mass "
+          f"{info['total_mass']:.3f} kg" + (f" ({info['variant']})" if info["variant"] else ""))
+    if info["locked_joints"]:
+        print(f"locked: {', '.join(info['locked_joints'])}")
+    print(f"{'joint':<28} {'lower':>9} {'upper':>9} {'vel':>8} {'effort':>8}")
+
+    def f(x: float | None) -> str:
+        return "inf" if x is None else f"{x:.3f}"
+
+    for i, j in enumerate(info["joints"]):
+        print(f"{j:<28} {f(info['position_lower'][i]):>9} {f(info['position_upper'][i]):>9} "
+              f"{f(info['velocity_limit'][i]):>8} {f(info['effort_limit'][i]):>8}")
+    np.set_printoptions(precision=4, suppress=True, linewidth=110)
+    for name, e in info["extractors"].items():
+        print(f"\nM̂ ({name}):")
+        if "error" in e:
+            print(f"  unavailable: {e['error']}")
+            continue
+        print(np.array(e["Mhat"]))
+        t = e["tde"]
+        how = "gridded" if t["grid_exact"] else f"{t['n']} samples"
+        print(f"  TDE condition ({how}): max rho(I - M^-1 M̂) = {t['max_radius']:.4f} -> "
+              f"{'satisfied' if t['satisfied'] else 'VIOLATED'} "
+              f"({100 * t['violation_fraction']:.1f} % of configurations violate it); "
+              f"eig(M^-1 M̂) in [{t['lambda_min']:.3f}, {t['lambda_max']:.3f}]")
+        a_both, a_up = e["tde_safe_alpha_both"], e["tde_safe_alpha_upper"]
+        def g(x: float | None) -> str:
+            return "none exists" if x is None else f"{x:.3f}"
+
+        print(f"  tde_safe alpha (margin 0.1): both sides {g(a_both)}, upper side {g(a_up)}")
+    return 0

@@ -1,0 +1,53 @@
+"""`tddob robots` and `tddob inspect`: output, JSON keys, errors without tracebacks."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from tddob.cli import main
+
+
+def test_robots_json_lists_the_required_arms(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["robots", "--json"]) == 0
+    rows = json.loads(capsys.readouterr().out)
+    names = {r["name"]: r for r in rows}
+    for required in ("two_link", "panda", "ur3", "ur5", "ur10", "kinova", "z1",
+                     "double_pendulum"):
+        assert required in names
+    assert names["panda"]["nv"] == 7
+
+
+def test_inspect_two_link_json(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["inspect", "two_link", "--json"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert {"name", "nq", "nv", "joints", "position_lower", "position_upper", "velocity_limit",
+            "effort_limit", "extractors"} <= set(info)
+    cp = info["extractors"]["constant_part"]
+    np.testing.assert_allclose(cp["Mhat"], [[2.4, 0.8], [0.8, 0.8]], atol=1e-9)
+    assert cp["tde"]["satisfied"] is False
+    assert 0 < cp["tde_safe_alpha_both"] < 1
+
+
+def test_inspect_a_urdf_path(tmp_path, capsys: pytest.CaptureFixture[str]) -> None:
+    from tddob import catalog
+
+    path = catalog.entry("two_link").path()
+    assert main(["inspect", str(path)]) == 0
+    assert "nv = 2" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["inspect", "pandaa"], "unknown name 'pandaa'"),
+    (["inspect", "missing/arm.urdf"], "no such URDF file"),
+])
+def test_cli_errors_are_one_line_exit_2(args: list[str], needle: str) -> None:
+    out = subprocess.run([sys.executable, "-m", "tddob", *args], capture_output=True, text=True)
+    assert out.returncode == 2
+    assert needle in out.stderr
+    assert "Traceback" not in out.stderr
+    assert len(out.stderr.strip().splitlines()) == 1
