@@ -26,6 +26,8 @@ __all__ = [
     "MimicJointError",
     "InertialError",
     "SingularMassMatrixError",
+    "MeshPathError",
+    "MeshNotFoundError",
     "ReferenceLimitError",
     "SimulationError",
     "closest_first",
@@ -89,6 +91,14 @@ class InertialError(URDFError):
 
 class SingularMassMatrixError(URDFError):
     """M(q) is singular: some movable subtree carries no mass."""
+
+
+class MeshPathError(URDFError):
+    """A mesh or texture reference that leaves the URDF's folder and the package dirs."""
+
+
+class MeshNotFoundError(MeshPathError, FileNotFoundError):
+    """A mesh or texture reference that is allowed but names no existing file."""
 
 
 class ReferenceLimitError(ConfigError):

@@ -27,7 +27,7 @@ from tddob.errors import (
     URDFParseError,
     closest_first,
 )
-from tddob.urdf_check import UrdfSource, check_urdf, read_urdf
+from tddob.urdf_check import UrdfSource, check_model, check_urdf, read_urdf
 
 __all__ = ["Robot", "Payload"]
 
@@ -94,11 +94,12 @@ class Robot:
         """
         source = read_urdf(path_or_xml)
         locked = tuple(locked_joints or ())
-        check_urdf(source, locked)
+        summary = check_urdf(source, locked, package_dirs=package_dirs)
         try:
             full = pin.buildModelFromXML(source.xml)
         except (ValueError, RuntimeError) as e:
             raise URDFParseError(f"{source.label}: Pinocchio refused it ({e})") from e
+        check_model(full, source, summary)
         model = _lock(full, locked, source.label)
         if package_dirs is None:
             package_dirs = [str(source.path.parent)] if source.path is not None else []

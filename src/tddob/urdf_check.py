@@ -1,38 +1,87 @@
-"""Validation of a robot description before Pinocchio sees it.
+"""Validation of a robot description before (and right after) Pinocchio sees it.
 
-Pinocchio's URDF parser accepts much that it should not (negative masses, a tree with
-a massless movable subtree, ...) and reports the rest as a bare ``ValueError``. This
-module reads the text itself (no DTD, no entities: a URDF needs neither, and refusing
-them closes the external-entity hole), parses it with yourdfpy, and checks the
-kinematic tree and the inertials. Each problem raises its own subclass of
-:class:`~tddob.errors.URDFError` whose message names the file and the element.
+Pinocchio's URDF parser (urdfdom) accepts much that it should not, and silently: an
+unparsable ``<mass value="5 ">`` drops the whole ``<inertial>`` (the link becomes
+massless), a negative mass gives a garbage M(q), a zero axis gives NaNs, mimic tags
+are ignored, a floating root gives a 7-DOF free flyer. The rest it reports as a bare
+``ValueError``. This module therefore
+
+1. reads the bytes itself (size-capped, regular files only, UTF-8 only, no DOCTYPE or
+   ENTITY declarations: a URDF needs neither, and refusing them closes the
+   external-entity and billion-laughs holes),
+2. parses them with lxml with entity resolution, DTD loading and network access off,
+3. walks the elements with the same grammar urdfdom uses (strict C-style numbers, the
+   same required attributes), checks the kinematic tree in O(n), the inertials, the
+   joint axes and limits, and the mesh/texture paths (as strings: no file is opened),
+4. after Pinocchio has built its model, :func:`check_model` compares it with what was
+   checked (same movable joints, same total mass, everything finite), which catches
+   any remaining disagreement between the two parsers.
+
+Each problem raises its own subclass of :class:`~tddob.errors.URDFError`; the message is
+one line and names the file and the element.
+
+Mesh references are resolved by :func:`resolve_mesh_path`, which the drawing code
+reuses: it refuses any path that leaves the URDF's folder and the package dirs.
 """
 
 from __future__ import annotations
 
 import math
+import os
+import posixpath
 import re
+import stat
+from collections import Counter
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from tddob.errors import (
+    ConfigError,
     FloatingBaseError,
     InertialError,
+    MeshNotFoundError,
+    MeshPathError,
     MimicJointError,
     NoMovableJointError,
+    SingularMassMatrixError,
     URDFNotFoundError,
     URDFParseError,
     URDFStructureError,
 )
 
-__all__ = ["UrdfSource", "read_urdf", "check_urdf", "MAX_URDF_BYTES", "MOVABLE_TYPES"]
+__all__ = [
+    "UrdfSource",
+    "UrdfSummary",
+    "read_urdf",
+    "check_urdf",
+    "check_model",
+    "resolve_mesh_path",
+    "MAX_URDF_BYTES",
+    "MAX_LINKS",
+    "MAX_DOF",
+    "MOVABLE_TYPES",
+    "JOINT_TYPES",
+]
 
-#: a larger file is refused before it is parsed (the largest arm URDFs are ~100 kB)
-MAX_URDF_BYTES = 20 * 1024 * 1024
+#: a larger file is refused before it is read (the largest URDF example-robot-data
+#: ships is ~210 kB)
+MAX_URDF_BYTES = 10 * 1024 * 1024
+#: more links (or joints) than this are refused before any tree walk
+MAX_LINKS = 5000
+#: more movable joints than this are refused (M(q) is nv x nv)
+MAX_DOF = 200
 MOVABLE_TYPES = ("revolute", "continuous", "prismatic")
-_DTD = re.compile(rb"<!\s*(DOCTYPE|ENTITY)", re.IGNORECASE)
+JOINT_TYPES = MOVABLE_TYPES + ("fixed", "floating", "planar")
+
+_DTD = re.compile(r"<!\s*(DOCTYPE|ENTITY)", re.IGNORECASE)
+_XML_DECL_ENCODING = re.compile(r"^\s*<\?xml[^>]*?\bencoding\s*=\s*[\"']([^\"']*)[\"']")
+_OK_ENCODINGS = {"utf-8", "utf8", "ascii", "us-ascii"}
+#: the numbers urdfdom's strToDouble reads completely (C locale, no nan/inf/hex/_)
+_NUMBER = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?")
 
 
 @dataclass(frozen=True)
@@ -41,8 +90,8 @@ class UrdfSource:
 
     Attributes:
         xml: the URDF text.
-        path: the file it was read from, or None when given as a string.
-        label: how messages name it (the file name, or ``<string>``).
+        path: the file it was read from, or None when given as text.
+        label: how messages name it (the file path, or ``<string>``).
     """
 
     xml: str
@@ -50,135 +99,573 @@ class UrdfSource:
     label: str
 
 
-def read_urdf(path_or_xml: str | Path) -> UrdfSource:
-    """Read a URDF from a path or from its XML text (a string that starts with ``<``)."""
-    if isinstance(path_or_xml, str) and path_or_xml.lstrip().startswith("<"):
-        raw = path_or_xml.encode("utf-8")
-        path, label = None, "<string>"
-    else:
+@dataclass(frozen=True)
+class UrdfSummary:
+    """What :func:`check_urdf` found (used by :func:`check_model` to cross-check).
+
+    Attributes:
+        name: the ``<robot name>``.
+        links: link names, in file order.
+        movable_joints: names of the revolute/continuous/prismatic joints, file order.
+        total_mass: sum of the links' masses [kg].
+        meshes: the mesh and texture filenames, as written.
+    """
+
+    name: str
+    links: tuple[str, ...]
+    movable_joints: tuple[str, ...]
+    total_mass: float
+    meshes: tuple[str, ...]
+
+
+# --------------------------------------------------------------------------- helpers
+def _short(text: Any, n: int = 60) -> str:
+    """A bounded one-line repr of untrusted text for messages."""
+    s = str(text)
+    s = s if len(s) <= n else s[: n - 3] + "..."
+    return repr(s)
+
+
+def _label_of(path: Path) -> str:
+    s = str(path)
+    return _short(s, 200)[1:-1] if (len(s) > 200 or not s.isprintable()) else s
+
+
+def read_urdf(path_or_xml: str | bytes | os.PathLike[str]) -> UrdfSource:
+    """Read a URDF from a path, or take it as text (a string or bytes starting with ``<``).
+
+    Only a regular file is read (never a FIFO or a device), at most
+    :data:`MAX_URDF_BYTES` of it, and it must be UTF-8 without DOCTYPE/ENTITY
+    declarations.
+
+    Raises:
+        URDFNotFoundError: no such file, or not a regular readable file.
+        URDFParseError: too large, empty, not UTF-8, a DTD, or another encoding declared.
+        ConfigError: ``path_or_xml`` is neither a path nor text.
+    """
+    if isinstance(path_or_xml, bytes):
+        if not path_or_xml.lstrip().startswith(b"<"):
+            raise ConfigError("path_or_xml: bytes must hold URDF text starting with '<'")
+        raw, path, label = path_or_xml, None, "<string>"
+    elif isinstance(path_or_xml, str) and path_or_xml.lstrip().startswith("<"):
+        raw, path, label = path_or_xml.encode("utf-8", "surrogatepass"), None, "<string>"
+    elif isinstance(path_or_xml, (str, os.PathLike)):
         path = Path(path_or_xml)
-        label = str(path)
-        if not path.is_file():
-            raise URDFNotFoundError(f"{label}: no such URDF file")
-        size = path.stat().st_size
-        if size > MAX_URDF_BYTES:
-            raise URDFParseError(f"{label}: file is {size} bytes, over the {MAX_URDF_BYTES} limit")
-        raw = path.read_bytes()
+        label = _label_of(path)
+        raw = _read_file(path, label)
+    else:
+        raise ConfigError(f"path_or_xml: expected a URDF path or its XML text, got "
+                          f"{type(path_or_xml).__name__}")
+    return _decode(raw, path, label)
+
+
+def _read_file(path: Path, label: str) -> bytes:
+    flags = os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0)
+    try:
+        fd = os.open(path, flags)  # O_NONBLOCK: opening a FIFO must not hang
+    except (FileNotFoundError, NotADirectoryError):
+        raise URDFNotFoundError(f"{label}: no such URDF file") from None
+    except (OSError, ValueError) as e:  # permissions, name too long, NUL byte, ...
+        why = e.strerror if isinstance(e, OSError) and e.strerror else str(e)
+        raise URDFNotFoundError(f"{label}: cannot open the URDF ({why})") from None
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            raise URDFNotFoundError(f"{label}: not a regular file")
+        if st.st_size > MAX_URDF_BYTES:
+            raise URDFParseError(
+                f"{label}: file is {st.st_size} bytes, over the {MAX_URDF_BYTES}-byte limit")
+        os.set_blocking(fd, True)
+        chunks, total = [], 0
+        while True:
+            chunk = os.read(fd, 1 << 20)
+            if not chunk:
+                break
+            chunks.append(chunk)
+            total += len(chunk)
+            if total > MAX_URDF_BYTES:  # it grew while we read it
+                raise URDFParseError(f"{label}: file is over the {MAX_URDF_BYTES}-byte limit")
+        return b"".join(chunks)
+    except OSError as e:
+        raise URDFNotFoundError(f"{label}: cannot read the URDF ({e.strerror})") from None
+    finally:
+        os.close(fd)
+
+
+def _decode(raw: bytes, path: Path | None, label: str) -> UrdfSource:
     if len(raw) > MAX_URDF_BYTES:
         raise URDFParseError(f"{label}: text is {len(raw)} bytes, over the {MAX_URDF_BYTES} limit")
-    if _DTD.search(raw):
-        raise URDFParseError(f"{label}: DOCTYPE/ENTITY declarations are refused (a URDF needs none)")
+    if not raw.strip():
+        raise URDFParseError(f"{label}: empty file")
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as e:
         raise URDFParseError(f"{label}: not UTF-8 text ({e.reason} at byte {e.start})") from None
+    if text.startswith("\ufeff"):
+        text = text[1:]
+    if _DTD.search(text):
+        raise URDFParseError(
+            f"{label}: <!DOCTYPE>/<!ENTITY> declarations are refused (a URDF needs none)")
+    m = _XML_DECL_ENCODING.match(text)
+    if m and m.group(1).strip().lower() not in _OK_ENCODINGS:
+        raise URDFParseError(
+            f"{label}: <?xml encoding={_short(m.group(1))}?> is refused: only UTF-8 is read")
+    if "\x00" in text:
+        raise URDFParseError(f"{label}: NUL character in the text")
     return UrdfSource(xml=text, path=path, label=label)
 
 
-def _parse(source: UrdfSource):  # -> yourdfpy.Robot
-    import lxml.etree as etree  # yourdfpy's own parser
-    import yourdfpy
-
-    parser = etree.XMLParser(resolve_entities=False, no_network=True, load_dtd=False,
-                             huge_tree=False, remove_comments=True)
+# --------------------------------------------------------------------------- parsing
+def _parse_xml(source: UrdfSource) -> Any:  # -> lxml.etree._Element
     try:
-        root = etree.fromstring(source.xml.encode("utf-8"), parser=parser)
+        import lxml.etree as etree  # yourdfpy's XML library
+    except ImportError:  # pragma: no cover - lxml comes with yourdfpy
+        from tddob.errors import DependencyMissingError
+
+        raise DependencyMissingError("lxml is needed to check URDFs (pip install lxml)") from None
+    parser = etree.XMLParser(resolve_entities=False, load_dtd=False, dtd_validation=False,
+                             no_network=True, huge_tree=False, remove_comments=True,
+                             remove_pis=True, collect_ids=False)
+    try:
+        root = etree.fromstring(source.xml.encode("utf-8", "surrogatepass"), parser=parser)
     except etree.XMLSyntaxError as e:
-        raise URDFParseError(f"{source.label}: malformed XML ({e})") from None
+        raise URDFParseError(f"{source.label}: malformed XML ({_short(e, 120)[1:-1]})") from None
+    except (ValueError, TypeError) as e:
+        raise URDFParseError(f"{source.label}: not XML ({_short(e, 120)[1:-1]})") from None
+    if root is None:
+        raise URDFParseError(f"{source.label}: no XML element")
     if root.tag != "robot":
-        raise URDFParseError(f"{source.label}: root element must be <robot>, got <{root.tag}>")
-    try:
-        return yourdfpy.URDF._parse_robot(xml_element=root)
-    except Exception as e:  # yourdfpy raises a mix of ValueError/TypeError/AttributeError
-        raise URDFParseError(f"{source.label}: not a valid URDF ({type(e).__name__}: {e})") from None
+        raise URDFParseError(
+            f"{source.label}: root element must be <robot>, got <{_short(root.tag)[1:-1]}>")
+    return root
 
 
-def check_urdf(source: UrdfSource, locked: tuple[str, ...] | list[str] = ()) -> None:
-    """Check the tree and the inertials; raise the matching URDFError subclass.
+class _Ctx:
+    """Message prefix (file and element) for one check."""
+
+    def __init__(self, label: str) -> None:
+        self.label = label
+
+    def at(self, where: str, what: str) -> str:
+        return f"{self.label}: {where}: {what}"
+
+
+def _attr(el: Any, name: str) -> str | None:
+    v = el.get(name)
+    return None if v is None else str(v)
+
+
+def _number(ctx: _Ctx, where: str, attr: str, text: str | None, err: type[Exception],
+            default: float | None = None) -> float:
+    if text is None:
+        if default is None:
+            raise err(ctx.at(where, f"attribute '{attr}' is missing"))
+        return default
+    if not _NUMBER.fullmatch(text):
+        try:
+            value = float(text)
+        except ValueError:
+            raise err(ctx.at(where, f"{attr}={_short(text)} is not a number")) from None
+        if math.isfinite(value):  # e.g. ' 5 ' or '1_0': Python reads it, urdfdom does not
+            raise err(ctx.at(where, f"{attr}={_short(text)} is not a plain decimal number"))
+        raise err(ctx.at(where, f"{attr}={_short(text)} is not finite"))
+    value = float(text)
+    if not math.isfinite(value):
+        raise err(ctx.at(where, f"{attr}={_short(text)} is not finite"))
+    return value
+
+
+def _vector(ctx: _Ctx, where: str, attr: str, text: str | None, err: type[Exception],
+            default: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> np.ndarray:
+    if text is None:
+        return np.array(default, dtype=float)
+    parts = text.split()
+    if len(parts) != 3:
+        raise err(ctx.at(where, f"{attr}={_short(text)} needs 3 numbers, got {len(parts)}"))
+    for p in parts:
+        if not _NUMBER.fullmatch(p):
+            try:
+                ok = not math.isfinite(float(p))
+            except ValueError:
+                ok = False
+            why = "is not finite" if ok else "is not a vector of numbers"
+            raise err(ctx.at(where, f"{attr}={_short(text)} {why}"))
+    value = np.array([float(p) for p in parts])
+    if not np.all(np.isfinite(value)):
+        raise err(ctx.at(where, f"{attr}={_short(text)} is not finite"))
+    return value
+
+
+@dataclass
+class _Link:
+    name: str
+    mass: float
+    inertia: np.ndarray | None  # (3, 3) about the COM
+
+
+@dataclass
+class _Joint:
+    name: str
+    type: str
+    parent: str
+    child: str
+    mimic: str | None
+    locked: bool
+
+
+def _parse_inertial(ctx: _Ctx, lname: str, el: Any) -> tuple[float, np.ndarray]:
+    where = f"link {_short(lname)} <inertial>"
+    origin = el.find("origin")
+    if origin is not None:
+        _vector(ctx, where + " <origin>", "xyz", _attr(origin, "xyz"), InertialError)
+        _vector(ctx, where + " <origin>", "rpy", _attr(origin, "rpy"), InertialError)
+    mass_el = el.find("mass")
+    if mass_el is None:
+        raise InertialError(ctx.at(where, "no <mass> element"))
+    mass = _number(ctx, where + " <mass>", "value", _attr(mass_el, "value"), InertialError)
+    if mass < 0:
+        raise InertialError(ctx.at(where + " <mass>", f"mass {mass!r} is negative"))
+    iel = el.find("inertia")
+    if iel is None:
+        raise InertialError(ctx.at(where, "no <inertia> element"))
+    names = ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")
+    v = {n: _number(ctx, where + " <inertia>", n, _attr(iel, n), InertialError) for n in names}
+    inertia = np.array([[v["ixx"], v["ixy"], v["ixz"]],
+                        [v["ixy"], v["iyy"], v["iyz"]],
+                        [v["ixz"], v["iyz"], v["izz"]]])
+    eig = np.linalg.eigvalsh(inertia)
+    scale = max(float(np.max(np.abs(eig))), 1e-300)
+    if eig[0] < -1e-12 * max(1.0, scale):
+        raise InertialError(ctx.at(
+            where + " <inertia>", "not positive semi-definite (eigenvalues "
+            f"{np.round(eig, 9).tolist()})"))
+    # the principal moments of a physical rigid body satisfy the triangle inequality
+    if eig[0] + eig[1] < eig[2] - 1e-9 * max(1.0, scale):
+        raise InertialError(ctx.at(
+            where + " <inertia>", "principal moments violate the triangle inequality "
+            f"{np.round(eig, 9).tolist()}"))
+    return mass, inertia
+
+
+def _parse_joint(ctx: _Ctx, el: Any, locked: set[str]) -> _Joint:
+    name = _attr(el, "name")
+    if not name:
+        raise URDFStructureError(ctx.at("<joint>", "a <joint> has no name"))
+    where = f"joint {_short(name)}"
+    jtype = _attr(el, "type")
+    if jtype is None:
+        raise URDFStructureError(ctx.at(where, "no type attribute"))
+    if jtype not in JOINT_TYPES:
+        raise URDFStructureError(ctx.at(
+            where, f"unknown type {_short(jtype)} (expected one of {', '.join(JOINT_TYPES)})"))
+    if jtype in ("floating", "planar"):
+        raise FloatingBaseError(ctx.at(
+            where, f"type '{jtype}': tddob handles fixed-base arms only"))
+    ends = {}
+    for role in ("parent", "child"):
+        e = el.find(role)
+        link = None if e is None else _attr(e, "link")
+        if not link:
+            raise URDFStructureError(ctx.at(where, f"no <{role} link=...>"))
+        ends[role] = link
+    origin = el.find("origin")
+    if origin is not None:
+        _vector(ctx, where + " <origin>", "xyz", _attr(origin, "xyz"), URDFStructureError)
+        _vector(ctx, where + " <origin>", "rpy", _attr(origin, "rpy"), URDFStructureError)
+    mimic_el = el.find("mimic")
+    mimic = None if mimic_el is None else (_attr(mimic_el, "joint") or "")
+    movable = jtype in MOVABLE_TYPES
+    if movable:
+        axis_el = el.find("axis")
+        axis = _vector(ctx, where + " <axis>", "xyz",
+                       None if axis_el is None else _attr(axis_el, "xyz"),
+                       URDFStructureError, default=(1.0, 0.0, 0.0))
+        if np.linalg.norm(axis) < 1e-9:
+            raise URDFStructureError(ctx.at(where + " <axis>", f"zero axis {axis.tolist()}"))
+        lim = el.find("limit")
+        if lim is None and jtype != "continuous":
+            raise URDFStructureError(ctx.at(where, f"a {jtype} joint needs a <limit>"))
+        if lim is not None:
+            lw = where + " <limit>"
+            for attr in ("effort", "velocity"):
+                x = _number(ctx, lw, attr, _attr(lim, attr), URDFStructureError)
+                if x < 0:
+                    raise URDFStructureError(ctx.at(lw, f"{attr}={x!r} is negative"))
+            lo = _number(ctx, lw, "lower", _attr(lim, "lower"), URDFStructureError, 0.0)
+            hi = _number(ctx, lw, "upper", _attr(lim, "upper"), URDFStructureError, 0.0)
+            if jtype != "continuous" and lo > hi:
+                raise URDFStructureError(ctx.at(lw, f"lower={lo!r} > upper={hi!r}"))
+        if mimic is not None and name not in locked:
+            raise MimicJointError(ctx.at(
+                where, f"mimics {_short(mimic)}; mimic joints are not supported "
+                "(lock it with locked_joints or remove the <mimic> tag)"))
+    return _Joint(name, jtype, ends["parent"], ends["child"], mimic, name in locked)
+
+
+def check_urdf(source: UrdfSource, locked: Iterable[str] = (), *,
+               package_dirs: Sequence[str | os.PathLike[str]] | None = None) -> UrdfSummary:
+    """Check the tree, the inertials, joints and mesh paths; raise the matching URDFError.
 
     Args:
+        source: from :func:`read_urdf`.
         locked: joints that will be locked; a mimic tag on one of them (or on a fixed
-            joint, where it means nothing) is accepted.
+            joint, where it means nothing) is accepted, and a massless subtree behind a
+            locked joint is not an error.
+        package_dirs: folders ``package://`` paths resolve against; mesh and texture
+            paths must stay inside them or the URDF's folder (checked as strings only).
+
+    Returns:
+        A summary that :func:`check_model` compares with Pinocchio's model.
+
+    Raises:
+        URDFParseError, URDFStructureError (FloatingBaseError, NoMovableJointError,
+        MimicJointError), InertialError, SingularMassMatrixError, MeshPathError.
     """
-    robot = _parse(source)
-    where = source.label
-    links = [link.name for link in robot.links]
-    if not links:
-        raise URDFStructureError(f"{where}: no <link> element")
-    dup = sorted({n for n in links if links.count(n) > 1})
-    if dup:
-        raise URDFStructureError(f"{where}: duplicate link name(s) {dup}")
-    jnames = [j.name for j in robot.joints]
-    dupj = sorted({n for n in jnames if jnames.count(n) > 1})
-    if dupj:
-        raise URDFStructureError(f"{where}: duplicate joint name(s) {dupj}")
-    link_set = set(links)
-    parent_of: dict[str, str] = {}
-    for j in robot.joints:
-        if j.type not in MOVABLE_TYPES + ("fixed", "floating", "planar"):
-            raise URDFStructureError(f"{where}: joint '{j.name}' has unknown type '{j.type}'")
-        for role, name in (("parent", j.parent), ("child", j.child)):
-            if name not in link_set:
-                raise URDFStructureError(
-                    f"{where}: joint '{j.name}' names {role} link '{name}', which does not exist")
-        if j.child in parent_of:
-            raise URDFStructureError(
-                f"{where}: link '{j.child}' is the child of two joints (a kinematic loop)")
-        parent_of[j.child] = j.parent
-        if j.type in ("floating", "planar"):
-            raise FloatingBaseError(
-                f"{where}: joint '{j.name}' is {j.type}; tddob handles fixed-base arms only")
-        if j.mimic is not None and j.type in MOVABLE_TYPES and j.name not in locked:
-            raise MimicJointError(
-                f"{where}: joint '{j.name}' mimics '{j.mimic.joint}'; mimic joints are not "
-                "supported (lock it or remove the mimic tag)")
-        if j.type in MOVABLE_TYPES:
-            axis = np.asarray(j.axis if j.axis is not None else [1.0, 0.0, 0.0], dtype=float)
-            if not np.all(np.isfinite(axis)) or np.linalg.norm(axis) < 1e-9:
-                raise URDFStructureError(f"{where}: joint '{j.name}' has axis {axis.tolist()}")
-            if j.limit is not None and j.type != "continuous":
-                lo, hi = j.limit.lower, j.limit.upper
-                if lo is not None and hi is not None and (
-                        not (math.isfinite(lo) and math.isfinite(hi)) or lo > hi):
-                    raise URDFStructureError(
-                        f"{where}: joint '{j.name}' has limits lower={lo}, upper={hi}")
-    roots = [n for n in links if n not in parent_of]
-    if len(roots) != 1:
-        raise URDFStructureError(
-            f"{where}: expected one root link, got {len(roots)} ({roots[:5]}): "
-            "the links do not form one tree")
-    # every link reaches the root (no cycle among the parent pointers)
-    for name in links:
-        seen = set()
-        node = name
-        while node in parent_of:
-            if node in seen:
-                raise URDFStructureError(f"{where}: link '{name}' lies on a kinematic cycle")
-            seen.add(node)
-            node = parent_of[node]
-    if not any(j.type in MOVABLE_TYPES for j in robot.joints):
-        raise NoMovableJointError(f"{where}: no revolute, continuous or prismatic joint")
-    for link in robot.links:
-        inertial = link.inertial
+    locked_set = {str(n) for n in locked}
+    ctx = _Ctx(source.label)
+    root = _parse_xml(source)
+    rname = _attr(root, "name")
+    if rname is None:
+        raise URDFStructureError(ctx.at("<robot>", "no name attribute"))
+    link_els = root.findall("link")
+    joint_els = root.findall("joint")
+    if len(link_els) > MAX_LINKS or len(joint_els) > MAX_LINKS:
+        raise URDFStructureError(ctx.at(
+            "<robot>", f"{len(link_els)} links and {len(joint_els)} joints, over the "
+            f"{MAX_LINKS} limit"))
+    if not link_els:
+        raise URDFStructureError(ctx.at("<robot>", "no <link> element"))
+
+    links: list[_Link] = []
+    for el in link_els:
+        name = _attr(el, "name")
+        if not name:
+            raise URDFStructureError(ctx.at("<link>", "a <link> has no name"))
+        inertial = el.find("inertial")
         if inertial is None:
+            links.append(_Link(name, 0.0, None))
+        else:
+            links.append(_Link(name, *_parse_inertial(ctx, name, inertial)))
+    joints = [_parse_joint(ctx, el, locked_set) for el in joint_els]
+
+    dup = sorted(n for n, c in Counter(lk.name for lk in links).items() if c > 1)
+    if dup:
+        raise URDFStructureError(ctx.at(f"link {_short(dup[0])}", "duplicate link name"))
+    dupj = sorted(n for n, c in Counter(j.name for j in joints).items() if c > 1)
+    if dupj:
+        raise URDFStructureError(ctx.at(f"joint {_short(dupj[0])}", "duplicate joint name"))
+
+    # ---- the tree: each link has at most one parent joint, one root, all reachable
+    link_set = {lk.name for lk in links}
+    parent_joint: dict[str, _Joint] = {}
+    children: dict[str, list[_Joint]] = {}
+    for j in joints:
+        for role, lname in (("parent", j.parent), ("child", j.child)):
+            if lname not in link_set:
+                raise URDFStructureError(ctx.at(
+                    f"joint {_short(j.name)} <{role}>", f"link {_short(lname)} does not exist"))
+        if j.child in parent_joint:
+            raise URDFStructureError(ctx.at(
+                f"link {_short(j.child)}", f"child of two joints ({_short(parent_joint[j.child].name)}"
+                f" and {_short(j.name)}): a kinematic loop"))
+        parent_joint[j.child] = j
+        children.setdefault(j.parent, []).append(j)
+    roots = [lk.name for lk in links if lk.name not in parent_joint]
+    if len(roots) != 1:
+        where = "<robot>" if not roots else f"link {_short(roots[1])}"
+        raise URDFStructureError(ctx.at(
+            where, f"{len(roots)} root links {[r[:40] for r in roots[:4]]}: the links do "
+            "not form one tree"))
+    order = [roots[0]]
+    for lname in order:  # breadth-first; grows while iterating
+        order.extend(j.child for j in children.get(lname, ()))
+    if len(order) != len(links):
+        stray = sorted(link_set - set(order))
+        raise URDFStructureError(ctx.at(
+            f"link {_short(stray[0])}", "lies on a kinematic cycle (not reachable from the "
+            f"root {_short(roots[0])})"))
+
+    movable = [j for j in joints if j.type in MOVABLE_TYPES]
+    if not movable:
+        raise NoMovableJointError(ctx.at("<robot>", "no revolute, continuous or prismatic joint"))
+    if len(movable) > MAX_DOF:
+        raise URDFStructureError(ctx.at(
+            "<robot>", f"{len(movable)} movable joints, over the {MAX_DOF} limit"))
+
+    # ---- every free movable joint must move some mass (else M(q) is singular)
+    mass = {lk.name: lk.mass for lk in links}
+    subtree = dict(mass)
+    for lname in reversed(order):
+        pj = parent_joint.get(lname)
+        if pj is not None:
+            subtree[pj.parent] += subtree[lname]
+    for j in movable:
+        if not j.locked and subtree[j.child] <= 0.0:
+            raise SingularMassMatrixError(ctx.at(
+                f"joint {_short(j.name)}", f"moves no mass (the subtree from link "
+                f"{_short(j.child)} has no <inertial> mass): M(q) would be singular"))
+
+    # ---- mesh and texture paths: strings only, never opened
+    urdf_dir = source.path.parent if source.path is not None else None
+    pdirs = [urdf_dir] if package_dirs is None and urdf_dir is not None else list(package_dirs or ())
+    meshes = []
+    for el in root.iter("mesh", "texture"):
+        fname = _attr(el, "filename")
+        if fname is None:
+            if el.tag == "mesh":
+                raise URDFStructureError(ctx.at("<mesh>", "no filename attribute"))
             continue
-        mass = inertial.mass
-        if mass is None or not math.isfinite(mass) or mass < 0:
-            raise InertialError(f"{where}: link '{link.name}' has mass {mass}")
-        inertia = np.asarray(inertial.inertia if inertial.inertia is not None
-                             else np.zeros((3, 3)), dtype=float)
-        if not np.all(np.isfinite(inertia)):
-            raise InertialError(f"{where}: link '{link.name}' has a non-finite inertia")
-        eig = np.linalg.eigvalsh(0.5 * (inertia + inertia.T))
-        tol = 1e-12 * max(1.0, float(np.max(np.abs(eig))))
-        if eig[0] < -tol:
-            raise InertialError(
-                f"{where}: link '{link.name}' inertia is not positive semi-definite "
-                f"(eigenvalues {np.round(eig, 9).tolist()})")
-        # a physical rigid body's principal moments satisfy the triangle inequality
-        if eig[0] + eig[1] < eig[2] - 1e-9 * max(1.0, eig[2]):
-            raise InertialError(
-                f"{where}: link '{link.name}' inertia violates the triangle inequality "
-                f"(principal moments {np.round(eig, 9).tolist()})")
-        if inertial.origin is not None and not np.all(np.isfinite(inertial.origin)):
-            raise InertialError(f"{where}: link '{link.name}' has a non-finite inertial origin")
+        _candidates(fname, urdf_dir, pdirs, label=f"{source.label}: <{el.tag} filename>")
+        meshes.append(fname)
+    return UrdfSummary(name=rname, links=tuple(lk.name for lk in links),
+                       movable_joints=tuple(j.name for j in movable),
+                       total_mass=float(sum(mass.values())), meshes=tuple(meshes))
+
+
+def check_model(model: Any, source: UrdfSource, summary: UrdfSummary) -> None:
+    """Cross-check Pinocchio's model (built from ``source``) with :func:`check_urdf`'s summary.
+
+    Raises:
+        FloatingBaseError: Pinocchio made a free-flyer or planar joint.
+        URDFParseError: it read other movable joints, or another total mass, than the
+            checks did (its parser dropped or misread an element).
+        InertialError, URDFStructureError: a non-finite value in the built model.
+    """
+    label = source.label
+    names = []
+    for j in range(1, model.njoints):
+        jname = model.names[j]
+        short = model.joints[j].shortname()
+        if "FreeFlyer" in short or "Planar" in short:
+            raise FloatingBaseError(f"{label}: joint {_short(jname)}: Pinocchio built a {short}")
+        names.append(jname)
+        M = model.jointPlacements[j]
+        if not (np.all(np.isfinite(M.translation)) and np.all(np.isfinite(M.rotation))):
+            raise URDFStructureError(f"{label}: joint {_short(jname)}: non-finite placement")
+    if sorted(names) != sorted(summary.movable_joints):
+        raise URDFParseError(
+            f"{label}: Pinocchio read movable joints {names[:8]}, the checks found "
+            f"{list(summary.movable_joints)[:8]}")
+    total = 0.0
+    for j in range(model.njoints):
+        Y = model.inertias[j]
+        if not (math.isfinite(Y.mass) and np.all(np.isfinite(Y.lever))
+                and np.all(np.isfinite(Y.inertia))):
+            raise InertialError(f"{label}: body of joint {_short(model.names[j])}: "
+                                "non-finite inertia in the built model")
+        total += float(Y.mass)
+    if not math.isclose(total, summary.total_mass, rel_tol=1e-9, abs_tol=1e-12):
+        raise URDFParseError(
+            f"{label}: Pinocchio read a total mass of {total:.9g} kg, the <inertial> "
+            f"elements declare {summary.total_mass:.9g} kg: an <inertial> was not understood")
+    for arr, what in ((model.lowerPositionLimit, "lower"), (model.upperPositionLimit, "upper"),
+                      (model.effortLimit, "effort"), (model.velocityLimit, "velocity")):
+        if np.any(np.isnan(arr)):
+            raise URDFStructureError(f"{label}: NaN in the built model's {what} limits")
+
+
+# --------------------------------------------------------------------------- meshes
+def _norm(p: str | os.PathLike[str]) -> str:
+    return os.path.normpath(os.path.abspath(os.fspath(p)))
+
+
+def _inside(path: str, root: str) -> bool:
+    return path == root or path.startswith(root.rstrip(os.sep) + os.sep)
+
+
+def _candidates(filename: str, urdf_dir: str | os.PathLike[str] | None,
+                package_dirs: Sequence[str | os.PathLike[str]], *,
+                label: str) -> list[tuple[str, str]]:
+    """(candidate path, the root it must stay in) for a mesh reference; lexical only.
+
+    Raises MeshPathError for a reference that could only resolve outside the allowed
+    roots, whatever the file system holds.
+    """
+    where = f"{label} {_short(filename, 100)}"
+    if not filename or "\x00" in filename:
+        raise MeshPathError(f"{where}: empty or NUL in the path")
+    roots = [_norm(d) for d in ([urdf_dir] if urdf_dir is not None else []) + list(package_dirs)]
+    scheme, sep, rest = filename.partition("://")
+    if not sep:
+        scheme, rest = "", filename
+    elif not re.fullmatch(r"[A-Za-z][A-Za-z0-9+.-]*", scheme):
+        scheme, rest = "", filename
+    scheme = scheme.lower()
+    if scheme == "package":
+        pkg, _, sub = rest.partition("/")
+        if pkg in ("", ".", "..") or "\\" in pkg or not sub:
+            raise MeshPathError(f"{where}: malformed package:// reference")
+        subn = posixpath.normpath(sub)
+        if subn == ".." or subn.startswith("../") or subn.startswith("/"):
+            raise MeshPathError(f"{where}: escapes package {_short(pkg)} with '..'")
+        out = []
+        for d in package_dirs:
+            base = _norm(d)
+            pkg_root = os.path.join(base, pkg)
+            out.append((os.path.normpath(os.path.join(pkg_root, subn)), pkg_root))
+            if os.path.basename(base) == pkg:  # the dir given is the package itself
+                out.append((os.path.normpath(os.path.join(base, subn)), base))
+        return out
+    if scheme == "file":
+        rest = rest[len("localhost"):] if rest.startswith("localhost/") else rest
+        if not rest.startswith("/"):
+            raise MeshPathError(f"{where}: file:// needs an absolute path")
+        scheme = ""
+    if scheme:
+        raise MeshPathError(f"{where}: scheme '{scheme}://' is refused (only package:// and "
+                            "file:// and plain paths are read)")
+    if os.path.isabs(rest):
+        cand = os.path.normpath(rest)
+        ok = [r for r in roots if _inside(cand, r)]
+        if not ok:
+            raise MeshPathError(f"{where}: absolute path outside the URDF's folder and the "
+                                "package dirs (add its folder to package_dirs to allow it)")
+        return [(cand, ok[0])]
+    reln = posixpath.normpath(rest)
+    if urdf_dir is None:
+        if reln == ".." or reln.startswith("../"):
+            raise MeshPathError(f"{where}: relative path climbs out with '..'")
+        return []
+    cand = os.path.normpath(os.path.join(_norm(urdf_dir), reln))
+    ok = [r for r in roots if _inside(cand, r)]
+    if not ok:
+        raise MeshPathError(f"{where}: relative path leaves the URDF's folder and the package "
+                            "dirs with '..' (add the package folder to package_dirs to allow it)")
+    return [(cand, ok[0])]
+
+
+def resolve_mesh_path(filename: str, urdf_dir: str | os.PathLike[str] | None,
+                      package_dirs: Sequence[str | os.PathLike[str]] = ()) -> Path:
+    """The file a URDF mesh/texture reference names, refusing any escape.
+
+    ``package://PKG/REST`` resolves to ``D/PKG/REST`` for each D in ``package_dirs``
+    (or ``D/REST`` when D itself is named PKG) and must stay inside that package; a
+    plain relative path resolves against ``urdf_dir``; ``file:///abs`` and absolute
+    paths are taken as they are. The result must lie inside ``urdf_dir`` or a package
+    dir, both before and after symlinks are resolved. Other schemes (http://, ...)
+    are refused. Only metadata of paths inside the allowed folders is looked at.
+
+    Args:
+        filename: the ``filename`` attribute as written in the URDF.
+        urdf_dir: the URDF's folder (None for a URDF given as text).
+        package_dirs: folders that ``package://`` resolves against (also allowed roots).
+
+    Returns:
+        The resolved (symlink-free) path of an existing regular file.
+
+    Raises:
+        MeshPathError: the reference leaves the allowed folders, or has a refused scheme.
+        MeshNotFoundError: it is allowed but no candidate file exists.
+    """
+    label = "mesh"
+    cands = _candidates(str(filename), urdf_dir, list(package_dirs), label=label)
+    where = f"{label} {_short(filename, 100)}"
+    for cand, root in cands:
+        real_root = os.path.realpath(root)
+        real = os.path.realpath(cand)
+        if not _inside(real, real_root):
+            raise MeshPathError(f"{where}: a symlink leads outside {_short(root, 100)}")
+        if os.path.isfile(real):
+            return Path(real)
+    tried = ", ".join(_short(c, 100) for c, _ in cands) or "nothing (no folder to resolve against)"
+    raise MeshNotFoundError(f"{where}: not found (tried {tried})")
