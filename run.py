@@ -33,7 +33,7 @@ def _stamp(extras: str) -> str:
 
 def ensure_venv(extras: str) -> None:
     """Create .venv if needed and install tddob[extras] when pyproject.toml changed."""
-    if sys.version_info < (3, 10):
+    if sys.version_info < (3, 10):  # noqa: UP036 (run.py may meet an older python3)
         sys.exit(f"tddob needs Python >= 3.10, this is {sys.version.split()[0]}")
     if not PY.exists():
         print(f"[run.py] creating {VENV.name}/ ...", flush=True)
