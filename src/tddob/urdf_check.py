@@ -186,6 +186,8 @@ def _read_file(path: Path, label: str) -> bytes:
             if total > MAX_URDF_BYTES:  # it grew while we read it
                 raise URDFParseError(f"{label}: file is over the {MAX_URDF_BYTES}-byte limit")
         return b"".join(chunks)
+    except (URDFNotFoundError, URDFParseError):  # URDFNotFoundError is an OSError too
+        raise
     except OSError as e:
         raise URDFNotFoundError(f"{label}: cannot read the URDF ({e.strerror})") from None
     finally:
@@ -466,8 +468,8 @@ def check_urdf(source: UrdfSource, locked: Iterable[str] = (), *,
                     f"joint {_short(j.name)} <{role}>", f"link {_short(lname)} does not exist"))
         if j.child in parent_joint:
             raise URDFStructureError(ctx.at(
-                f"link {_short(j.child)}", f"child of two joints ({_short(parent_joint[j.child].name)}"
-                f" and {_short(j.name)}): a kinematic loop"))
+                f"link {_short(j.child)}", "child of two joints "
+                f"({_short(parent_joint[j.child].name)} and {_short(j.name)}): a kinematic loop"))
         parent_joint[j.child] = j
         children.setdefault(j.parent, []).append(j)
     roots = [lk.name for lk in links if lk.name not in parent_joint]
@@ -507,7 +509,9 @@ def check_urdf(source: UrdfSource, locked: Iterable[str] = (), *,
 
     # ---- mesh and texture paths: strings only, never opened
     urdf_dir = source.path.parent if source.path is not None else None
-    pdirs = [urdf_dir] if package_dirs is None and urdf_dir is not None else list(package_dirs or ())
+    pdirs: list[Any] = list(package_dirs or ())
+    if package_dirs is None and urdf_dir is not None:
+        pdirs = [urdf_dir]
     meshes = []
     for el in root.iter("mesh", "texture"):
         fname = _attr(el, "filename")
