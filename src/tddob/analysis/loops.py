@@ -1,0 +1,456 @@
+"""Discrete-time closed loops: a linear(ised) plant, ZOH-discretised exactly, with a controller.
+
+The plant is linear in the deviation y from a configuration q0 (joint coordinates, (nv,)):
+
+    M y'' + B y' + Kg y = u            (continuous time, u held constant over each period)
+
+with M = M(q0), B the viscous friction (diagonal; Coulomb friction is dropped) and Kg =
+dG/dq(q0) (zero when gravity is compensated, the default). Coriolis terms vanish to first
+order about v = 0, and dM/dq y'' vanishes at an equilibrium. The plant is discretised
+over T by the matrix exponential of the augmented matrix [[Ac, Bc], [0, 0]] T (no
+approximation), giving x_{k+1} = Ad x_k + Bd u_k with x = [y; v].
+
+Every controller is written as
+
+    u_k     = Lx x_k + Lc c_k
+    c_{k+1} = Nx x_k + Nc c_k
+
+with c its own discrete state (delayed torque, filter states), so the closed loop is
+z_{k+1} = A z_k with z = [x; c] and A = [[Ad + Bd Lx, Bd Lc], [Nx, Nc]]. The regulated
+reference is y = 0 (q_d = q0, q̇_d = q̈_d = 0), so e = -y, ė = -v and
+Ū = Kd ė + Kp e = F0 x with F0 = -[Kp, Kd]. The exact discrete equations of each
+controller are listed in ``docs/analysis.md``; they are those of ``tddob.controllers``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from tddob import _validate as val
+from tddob.errors import ConfigError, ShapeError, UnknownNameError, closest_first
+
+if TYPE_CHECKING:
+    from tddob.robot import Robot
+
+__all__ = [
+    "LOOP_CONTROLLERS", "ACCEL_SOURCES", "LinearPlant", "LoopSpec", "Linearization",
+    "discretize", "closed_loop", "linearize", "linearize_scalar", "gravity_stiffness",
+]
+
+#: the controllers the analysis covers (the names of ``tddob.controllers.CONTROLLERS``)
+LOOP_CONTROLLERS: tuple[str, ...] = ("pd", "ct", "tddob", "stddob", "stddob_exact", "dob")
+#: the acceleration sources of the TD DOB
+ACCEL_SOURCES: tuple[str, ...] = ("sensor", "ideal", "estimated")
+_ESTIMATORS: tuple[str, ...] = ("velocity", "position")
+_ORACLES: tuple[str, ...] = ("ct", "stddob_exact")
+_GRAVITY: tuple[str, ...] = ("compensated", "linearised")
+
+
+# ------------------------------------------------------------------------------- plant
+@dataclass(frozen=True)
+class LinearPlant:
+    """The plant linearised about q0: M y'' + B y' + Kg y = u.
+
+    Attributes:
+        M: (nv, nv) inertia M(q0) [kg m^2], SPD.
+        B: (nv, nv) viscous friction [N m s/rad] (diagonal in practice; any PSD accepted).
+        Kg: (nv, nv) gravity stiffness dG/dq(q0) [N m/rad]; zeros when compensated.
+        q0: (nv,) the configuration in joint coordinates, or None (scalar design form).
+        label: where it came from (robot name / "scalar").
+    """
+
+    M: np.ndarray
+    B: np.ndarray
+    Kg: np.ndarray
+    q0: np.ndarray | None = None
+    label: str = ""
+
+    def __post_init__(self) -> None:
+        M = np.atleast_2d(np.asarray(self.M, dtype=float))
+        n = M.shape[0]
+        object.__setattr__(self, "M", val.spd_matrix("M", M, n))
+        B = val.finite_array("B", np.atleast_2d(np.asarray(self.B, dtype=float)), (n, n))
+        if np.min(np.linalg.eigvalsh(0.5 * (B + B.T))) < -1e-12 * max(1.0, np.abs(B).max()):
+            raise ConfigError(f"B: expected a positive semi-definite viscous matrix, "
+                              f"got {B.tolist()}")
+        Kg = val.finite_array("Kg", np.atleast_2d(np.asarray(self.Kg, dtype=float)), (n, n))
+        for a in (B, Kg):
+            a.setflags(write=False)
+        object.__setattr__(self, "B", B)
+        object.__setattr__(self, "Kg", Kg)
+        if self.q0 is not None:
+            q0 = val.finite_array("q0", self.q0, (n,))
+            q0.setflags(write=False)
+            object.__setattr__(self, "q0", q0)
+
+    @property
+    def nv(self) -> int:
+        return int(self.M.shape[0])
+
+    @classmethod
+    def scalar(cls, m: float, b: float = 0.0, kg: float = 0.0) -> LinearPlant:
+        """One joint: m y'' + b y' + kg y = u (m [kg m^2], b [N m s/rad], kg [N m/rad])."""
+        m = val.positive_scalar("m", m)
+        b = val.nonnegative_scalar("b", b)
+        kg = float(val.finite_array("kg", kg, ()))
+        return cls(np.array([[m]]), np.array([[b]]), np.array([[kg]]), label="scalar")
+
+    @classmethod
+    def from_robot(cls, robot: Robot, q: Any, *, viscous: Any = 0.0,
+                   gravity: str = "compensated") -> LinearPlant:
+        """Linearise ``robot`` about the joint coordinates ``q`` (nv,).
+
+        Args:
+            viscous: viscous friction per joint [N m s/rad], scalar or (nv,) (the Coulomb
+                part of a friction model has no linearisation and is dropped).
+            gravity: "compensated" (Kg = 0) or "linearised" (Kg = dG/dq(q), Pinocchio's
+                analytical derivative).
+        """
+        theta = val.finite_array("q", q, (robot.nv,))
+        gravity = val.choice("gravity", gravity, _GRAVITY)
+        b = val.joint_vector("viscous", viscous, robot.nv, minimum=0.0)
+        qc = robot.configuration(theta)
+        M = robot.mass_matrix(qc)
+        Kg = gravity_stiffness(robot, theta) if gravity == "linearised" else np.zeros_like(M)
+        return cls(M, np.diag(b), Kg, q0=theta, label=f"{robot.name} ({gravity} gravity)")
+
+    def with_viscous(self, b: Any) -> LinearPlant:
+        """The same plant with viscous friction b (scalar or (nv,)) on every joint."""
+        return replace(self, B=np.diag(val.joint_vector("b", b, self.nv, minimum=0.0)))
+
+
+def gravity_stiffness(robot: Robot, q: Any, *, method: str = "analytic",
+                      eps: float = 1e-6) -> np.ndarray:
+    """dG/dq at joint coordinates q (nv,): (nv, nv) [N m/rad].
+
+    ``method="analytic"`` uses ``pinocchio.computeGeneralizedGravityDerivatives``;
+    ``"fd"`` central finite differences of ``robot.gravity`` (the two are tested equal).
+    """
+    import pinocchio as pin
+
+    theta = val.finite_array("q", q, (robot.nv,))
+    method = val.choice("method", method, ("analytic", "fd"))
+    if method == "analytic":
+        qc = robot.configuration(theta)
+        data = robot.model.createData()
+        return np.array(pin.computeGeneralizedGravityDerivatives(robot.model, data, qc))
+    K = np.empty((robot.nv, robot.nv))
+    for j in range(robot.nv):
+        d = np.zeros(robot.nv)
+        d[j] = eps
+        K[:, j] = (robot.gravity(robot.configuration(theta + d))
+                   - robot.gravity(robot.configuration(theta - d))) / (2 * eps)
+    return K
+
+
+def discretize(plant: LinearPlant, T: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact zero-order-hold discretisation: (Ad (2n, 2n), Bd (2n, n)) over T [s]."""
+    from scipy.linalg import expm
+
+    T = val.positive_scalar("T", T)
+    n = plant.nv
+    Minv = np.linalg.inv(plant.M)
+    Z = np.zeros((3 * n, 3 * n))
+    Z[:n, n:2 * n] = np.eye(n)
+    Z[n:2 * n, :n] = -Minv @ plant.Kg
+    Z[n:2 * n, n:2 * n] = -Minv @ plant.B
+    Z[n:2 * n, 2 * n:] = Minv
+    E = expm(Z * T)
+    return E[:2 * n, :2 * n], E[:2 * n, 2 * n:]
+
+
+# ------------------------------------------------------------------------- controller
+@dataclass(frozen=True)
+class LoopSpec:
+    """The controller parameters the analysis needs (names as in ``tddob.controllers``).
+
+    Build it explicitly, or from a controller with :func:`tddob.analysis.spec_from`.
+
+    Attributes:
+        controller: one of ``LOOP_CONTROLLERS``.
+        Mhat: (nv, nv) constant inertia estimate, SPD. The oracles "ct" and
+            "stddob_exact" use M(q0) instead and take ``Mhat=None`` (then give ``nv``).
+        T: sampling time [s].
+        Kp, Kd: (nv,) PD gains [1/s^2], [1/s] (scalars broadcast).
+        K: (nv,) STD DOB gain k (eq. 17); K_side "left" is K M̂, "right" M̂ K.
+        D: (nv,) STD DOB damping [N m s/rad] applied outside the accumulator (not in the paper).
+        accel: TD DOB acceleration source: "sensor", "ideal" or "estimated".
+        estimator: "velocity" (backward difference) or "position" (second difference).
+        accel_cutoff: (nv,) first-order low-pass cutoff of the estimated acceleration
+            [rad/s], or None (the raw difference).
+        g: (nv,) Ohnishi DOB Q-filter cutoff [rad/s].
+        njoints: number of joints; only needed when ``Mhat`` is None.
+    """
+
+    controller: str
+    Mhat: Any
+    T: float
+    Kp: Any = 80.0
+    Kd: Any = 40.0
+    K: Any = 1.0
+    D: Any = 0.0
+    K_side: str = "left"
+    accel: str = "sensor"
+    estimator: str = "velocity"
+    accel_cutoff: Any = 200.0
+    g: Any = 100.0
+    njoints: int | None = field(default=None, repr=False)
+
+    def __post_init__(self) -> None:
+        if self.controller not in LOOP_CONTROLLERS:
+            raise UnknownNameError(
+                f"controller: unknown controller {self.controller!r}; choices (closest "
+                f"first): {', '.join(closest_first(str(self.controller), LOOP_CONTROLLERS))}")
+        s = object.__setattr__
+        if self.Mhat is None:
+            if self.controller not in _ORACLES or self.njoints is None:
+                raise ConfigError(f"Mhat: controller {self.controller!r} needs the constant "
+                                  "inertia estimate (nv, nv), got None")
+            n = val.positive_int("nv", self.njoints)
+        else:
+            Mh = np.atleast_2d(np.asarray(self.Mhat, dtype=float))
+            if Mh.ndim != 2:
+                raise ShapeError(f"Mhat: expected one (nv, nv) matrix (analyse one arm at a "
+                                 f"time), got shape {Mh.shape}")
+            n = Mh.shape[0]
+            s(self, "Mhat", val.spd_matrix("Mhat", Mh, n))
+        s(self, "njoints", n)
+        s(self, "T", val.positive_scalar("T", self.T))
+        s(self, "Kp", val.joint_vector("Kp", self.Kp, n, minimum=0.0, strict=True))
+        s(self, "Kd", val.joint_vector("Kd", self.Kd, n, minimum=0.0))
+        s(self, "K", val.joint_vector("K", self.K, n, minimum=0.0, strict=True))
+        s(self, "D", val.joint_vector("D", self.D, n, minimum=0.0))
+        val.choice("K_side", self.K_side, ("left", "right"))
+        val.choice("accel", self.accel, ACCEL_SOURCES)
+        val.choice("estimator", self.estimator, _ESTIMATORS)
+        if self.accel_cutoff is not None:
+            s(self, "accel_cutoff", val.joint_vector("accel_cutoff", self.accel_cutoff, n,
+                                                     minimum=0.0, strict=True))
+        s(self, "g", val.joint_vector("g", self.g, n, minimum=0.0, strict=True))
+
+    @property
+    def nv(self) -> int:
+        return int(self.njoints)  # type: ignore[arg-type]
+
+    @property
+    def label(self) -> str:
+        """A short name: "tddob[sensor]", "stddob k=2", "stddob k=1 D=1", ..."""
+        c = self.controller
+        if c == "tddob":
+            extra = f", {self.estimator}" if self.accel == "estimated" else ""
+            return f"tddob[{self.accel}{extra}]"
+        if c in ("stddob", "stddob_exact"):
+            s = f"{c} k={_fmt(self.K)}"
+            return s + (f" D={_fmt(self.D)}" if np.any(self.D > 0) else "")
+        return c
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready parameters."""
+        ac = self.accel_cutoff
+        return {"controller": self.controller, "label": self.label, "T": self.T,
+                "Mhat": None if self.Mhat is None else self.Mhat.tolist(),
+                "Kp": self.Kp.tolist(), "Kd": self.Kd.tolist(), "K": self.K.tolist(),
+                "D": self.D.tolist(), "K_side": self.K_side, "accel": self.accel,
+                "estimator": self.estimator,
+                "accel_cutoff": None if ac is None else np.asarray(ac).tolist(),
+                "g": np.asarray(self.g).tolist()}
+
+
+def _fmt(x: np.ndarray) -> str:
+    return f"{x[0]:g}" if np.all(x == x[0]) else str(np.round(x, 4).tolist())
+
+
+def _controller_blocks(spec: LoopSpec, plant: LinearPlant) -> tuple[
+        np.ndarray, np.ndarray, np.ndarray, np.ndarray, list[str]]:
+    """(Lx, Lc, Nx, Nc, names of the controller states) of u = Lx x + Lc c, c+ = Nx x + Nc c."""
+    n = plant.nv
+    I, O = np.eye(n), np.zeros((n, n))
+    M, B, Kg = plant.M, plant.B, plant.Kg
+    Mh = spec.Mhat
+    F0 = -np.hstack([np.diag(spec.Kp), np.diag(spec.Kd)])  # Ū = Kd ė + Kp e = F0 x
+    Cy = np.hstack([I, O])
+    Cv = np.hstack([O, I])
+    H = -np.hstack([Kg, B])  # M a = u + H x  (plant acceleration, linear part)
+    Minv = np.linalg.inv(M)
+    c = spec.controller
+    empty = np.zeros((n, 0))
+    if c == "pd":  # u = M̂ Ū
+        return Mh @ F0, empty, np.zeros((0, 2 * n)), np.zeros((0, 0)), []
+    if c == "ct":  # u = M(q)(q̈_d + Ū) + h(q, v): linearised, h -> G(q0) + Kg y
+        return M @ F0 + Kg @ Cy, empty, np.zeros((0, 2 * n)), np.zeros((0, 0)), []
+    if c in ("stddob", "stddob_exact"):
+        # acc_k = acc_{k-1} + K M̂ Ū_k ; u_k = acc_k - D v_k ; state s = acc_{k-1}
+        Mh_ = M if c == "stddob_exact" else Mh
+        KM = np.diag(spec.K) @ Mh_ if spec.K_side == "left" else Mh_ @ np.diag(spec.K)
+        G = KM @ F0
+        Lx = G - np.diag(spec.D) @ Cv
+        return Lx, I, G, I, ["acc_prev"]
+    if c == "tddob":
+        if spec.accel == "sensor":
+            # a_k = M^-1 (u_{k-1} + H x_k) (acceleration caused by the held u_{k-1})
+            # u_k = u_{k-1} + M̂ Ū_k - M̂ a_k ; state p = u_{k-1}
+            Lp = I - Mh @ Minv
+            Lx = Mh @ F0 - Mh @ Minv @ H
+            return Lx, Lp, Lx, Lp, ["u_prev"]
+        if spec.accel == "ideal":
+            # u = u0 - M̂ a with M a = u + H x, u0 = u_{k-1} + M̂ Ū: (M + M̂) a = u0 + H x
+            S = np.linalg.inv(M + Mh)
+            P = I - Mh @ S  # = M (M + M̂)^-1
+            Lx = P @ Mh @ F0 - Mh @ S @ H
+            return Lx, P, Lx, P, ["u_prev"]
+        # estimated: raw_k by backward difference, low-passed exactly (ZOH pole):
+        # af_k = beta af_{k-1} + (1 - beta) raw_k, beta = exp(-accel_cutoff T) (0: raw)
+        beta = (np.zeros((n, n)) if spec.accel_cutoff is None
+                else np.diag(np.exp(-spec.accel_cutoff * spec.T)))
+        T = spec.T
+        if spec.estimator == "velocity":
+            # c = [u_prev, v_prev, af_prev]; raw_k = (v_k - v_{k-1}) / T
+            raw_x, raw_c = Cv / T, np.hstack([O, -I / T, O])
+            names = ["u_prev", "v_prev", "af_prev"]
+            hist_x, hist_c = Cv, np.zeros((n, 3 * n))
+        else:
+            # c = [u_prev, y_prev, y_prev2, af_prev]; raw_k = (y_k - 2 y_{k-1} + y_{k-2}) / T^2
+            raw_x, raw_c = Cy / T**2, np.hstack([O, -2 * I / T**2, I / T**2, O])
+            names = ["u_prev", "y_prev", "y_prev2", "af_prev"]
+            hist_x, hist_c = Cy, np.zeros((n, 4 * n))
+        nc = len(names) * n
+        e_u = np.zeros((n, nc))
+        e_u[:, :n] = I
+        e_af = np.zeros((n, nc))
+        e_af[:, -n:] = I
+        af_x = (I - beta) @ raw_x
+        af_c = beta @ e_af + (I - beta) @ raw_c
+        Lx = Mh @ F0 - Mh @ af_x
+        Lc = e_u - Mh @ af_c
+        rows_x = [Lx]
+        rows_c = [Lc]
+        if spec.estimator == "velocity":
+            rows_x += [hist_x, af_x]
+            rows_c += [hist_c, af_c]
+        else:
+            y_prev = np.zeros((n, nc))
+            y_prev[:, n:2 * n] = I
+            rows_x += [hist_x, np.zeros((n, 2 * n)), af_x]
+            rows_c += [hist_c, y_prev, af_c]
+        return Lx, Lc, np.vstack(rows_x), np.vstack(rows_c), names
+    # dob (Ohnishi, velocity form, as tddob.controllers.ohnishi_dob):
+    # d̂_k = alpha d̂_{k-1} + (1 - alpha)(u_{k-1} - M̂ (v_k - v_{k-1}) / T), alpha = exp(-g T)
+    # u_k = M̂ Ū_k + d̂_k ; c = [v_prev, dhat_prev, u_prev]
+    al = np.diag(np.exp(-spec.g * spec.T))
+    W = (I - al) @ Mh / spec.T
+    dx = -W @ Cv
+    dc = np.hstack([W, al, I - al])
+    Lx = Mh @ F0 + dx
+    Lc = dc
+    Nx = np.vstack([Cv, dx, Lx])
+    Nc = np.vstack([np.zeros((n, 3 * n)), dc, Lc])
+    return Lx, Lc, Nx, Nc, ["v_prev", "dhat_prev", "u_prev"]
+
+
+def closed_loop(spec: LoopSpec, plant: LinearPlant) -> tuple[np.ndarray, list[str]]:
+    """The discrete closed-loop matrix A and its state layout (names, one per entry)."""
+    if spec.nv != plant.nv:
+        raise ConfigError(f"spec: expected {plant.nv} joints like the plant, got {spec.nv}")
+    n = plant.nv
+    Ad, Bd = discretize(plant, spec.T)
+    Lx, Lc, Nx, Nc, names = _controller_blocks(spec, plant)
+    top = np.hstack([Ad + Bd @ Lx, Bd @ Lc])
+    A = np.vstack([top, np.hstack([Nx, Nc])]) if Nc.size else top
+    layout = [f"{s}[{j}]" for s in ["y", "v", *names] for j in range(n)]
+    return A, layout
+
+
+# ------------------------------------------------------------------------ linearize
+@dataclass(frozen=True)
+class Linearization:
+    """The closed loop z_{k+1} = A z_k and its eigen summary.
+
+    Attributes:
+        A: (N, N) discrete state matrix.
+        eigenvalues: (N,) complex, sorted by decreasing modulus.
+        rho: spectral radius max |lambda|.
+        growth: dominant growth rate ln(rho) / T [1/s] (< 0: decays).
+        freq: oscillation frequency of the dominant eigenvalue |arg lambda| / (2 pi T) [Hz]
+            (the Nyquist frequency 1/(2T) for a negative real one).
+        stable: rho < 1.
+        layout: the name of each state entry ("y[0]", "v[1]", "u_prev[0]", ...).
+        spec, plant: what was linearised.
+    """
+
+    A: np.ndarray
+    eigenvalues: np.ndarray
+    rho: float
+    growth: float
+    freq: float
+    stable: bool
+    layout: list[str]
+    spec: LoopSpec
+    plant: LinearPlant
+
+    @property
+    def T(self) -> float:
+        return self.spec.T
+
+    def summary(self) -> dict[str, Any]:
+        """JSON-ready: controller, rho, growth [1/s], freq [Hz], stable, time constant."""
+        return {"controller": self.spec.label, "T": self.spec.T, "rho": self.rho,
+                "growth": self.growth, "freq": self.freq, "stable": self.stable,
+                "doubling_or_halving_time": (math.log(2) / abs(self.growth)
+                                             if self.growth != 0 else math.inf),
+                "q": None if self.plant.q0 is None else self.plant.q0.tolist()}
+
+
+def eigen_summary(A: np.ndarray, T: float) -> tuple[np.ndarray, float, float, float]:
+    """(eigenvalues sorted by decreasing modulus, rho, growth [1/s], freq [Hz])."""
+    lam = np.linalg.eigvals(A)
+    order = np.lexsort((-np.abs(np.angle(lam)), -np.abs(lam)))
+    lam = lam[order]
+    rho = float(np.abs(lam[0]))
+    growth = math.log(rho) / T if rho > 0 else -math.inf
+    freq = float(abs(np.angle(lam[0]))) / (2 * math.pi * T)
+    return lam, rho, growth, freq
+
+
+def linearize(spec: Any, plant: LinearPlant, **overrides: Any) -> Linearization:
+    """The discrete closed loop of a controller with a linear(ised) plant.
+
+    Args:
+        spec: a :class:`LoopSpec`, or a controller / controller spec from
+            ``tddob.controllers`` (converted by :func:`tddob.analysis.spec_from`).
+        plant: from :meth:`LinearPlant.scalar` or :meth:`LinearPlant.from_robot`.
+        **overrides: LoopSpec fields to replace (e.g. ``T=5e-3``, ``K=2``).
+
+    Returns:
+        A :class:`Linearization` (A, eigenvalues, rho, growth, freq, stable, layout).
+    """
+    if not isinstance(spec, LoopSpec):
+        from tddob.analysis.adapt import spec_from
+
+        spec = spec_from(spec)
+    if overrides:
+        spec = replace(spec, **overrides)
+    if not isinstance(plant, LinearPlant):
+        raise ConfigError(f"plant: expected a LinearPlant, got {type(plant).__name__}")
+    A, layout = closed_loop(spec, plant)
+    lam, rho, growth, freq = eigen_summary(A, spec.T)
+    A.setflags(write=False)
+    return Linearization(A=A, eigenvalues=lam, rho=rho, growth=growth, freq=freq,
+                         stable=bool(rho < 1.0), layout=layout, spec=spec, plant=plant)
+
+
+def linearize_scalar(controller: str, *, m: float, mhat: float, T: float, kp: float = 80.0,
+                     kd: float = 40.0, b: float = 0.0, kg: float = 0.0,
+                     **params: Any) -> Linearization:
+    """Per-joint design form: plant m y'' + b y' + kg y = u, estimate m̂ = ``mhat``.
+
+    ``params`` are the other :class:`LoopSpec` fields (K, D, K_side, accel, estimator,
+    accel_cutoff, g).
+    """
+    plant = LinearPlant.scalar(m, b, kg)
+    mhat = val.positive_scalar("mhat", mhat)
+    spec = LoopSpec(controller, np.array([[mhat]]), T, Kp=kp, Kd=kd, **params)
+    return linearize(spec, plant)

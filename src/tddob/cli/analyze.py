@@ -1,0 +1,216 @@
+"""``tddob analyze``: discrete-time stability of a sampled loop, before simulating it.
+
+    tddob analyze two_link                      # the paper's loops (--paper is the default)
+    tddob analyze two_link --controller stddob --param K=2 --q 1.355 0.7854 --map T,K
+    tddob analyze --m 1 --b 3 --mhat-scalar 1 --controller tddob --map T,alpha --out out/a
+
+Prints rho (spectral radius of the closed-loop matrix), the dominant growth rate ln(rho)/T
+[1/s], its frequency [Hz] and stable (rho < 1); ``--map X,Y`` writes a heat map (PNG) and
+its arrays (JSON) into ``--out``. See docs/analysis.md for the model.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from tddob.errors import ConfigError
+
+_RANGES: dict[str, tuple[float, float, bool]] = {  # lo, hi, log-spaced
+    "T": (1e-4, 2e-2, True), "K": (0.25, 5.0, False), "Kp": (5.0, 400.0, False),
+    "Kd": (2.0, 200.0, False), "alpha": (0.1, 3.0, False), "b": (0.0, 20.0, False),
+    "D": (0.0, 20.0, False), "g": (10.0, 5000.0, True), "accel_cutoff": (10.0, 5000.0, True),
+}
+
+
+def register(sub: Any) -> None:
+    p = sub.add_parser("analyze", help="discrete-time stability (rho, growth rate, maps)",
+                       description=__doc__.splitlines()[0] if __doc__ else None)
+    p.add_argument("robot", nargs="?", default=None,
+                   help="catalog name or URDF path; omit for the per-joint scalar form")
+    p.add_argument("--paper", action="store_true",
+                   help="the paper's loops at its gains and configurations (the default "
+                        "for two_link without --controller)")
+    p.add_argument("--controller", default=None, help="pd, ct, tddob, stddob, stddob_exact, dob")
+    p.add_argument("--param", action="append", default=[], metavar="K=V",
+                   help="a controller parameter, e.g. K=2, D=1, accel=ideal (repeatable)")
+    p.add_argument("--Kp", type=float, nargs="+", default=[80.0])
+    p.add_argument("--Kd", type=float, nargs="+", default=[40.0])
+    p.add_argument("--T", type=float, nargs="+", default=None,
+                   help="sampling time(s) [s] (default 1e-3; --paper: 1e-4 1e-3 5e-3)")
+    p.add_argument("--mhat", default="constant_part", help="inertia extractor for M̂")
+    p.add_argument("--alpha", type=float, default=1.0, help="scale of M̂")
+    p.add_argument("--q", type=float, nargs="+", default=None,
+                   help="configuration (joint coordinates) to linearise about "
+                        "(default: the paper's goal on two_link, else neutral)")
+    p.add_argument("--viscous", type=float, nargs="+", default=[3.0],
+                   help="plant viscous friction per joint [N m s/rad] (Coulomb is dropped)")
+    p.add_argument("--gravity", choices=("compensated", "linearised"), default=None,
+                   help="default: linearised for --paper, compensated otherwise")
+    p.add_argument("--m", type=float, default=None, help="scalar form: inertia m")
+    p.add_argument("--b", type=float, default=None, help="scalar form: viscous b")
+    p.add_argument("--mhat-scalar", type=float, default=None, help="scalar form: m̂")
+    p.add_argument("--map", action="append", default=[], metavar="X,Y",
+                   help=f"a stability map over two of {', '.join(_RANGES)} (repeatable)")
+    p.add_argument("--range", action="append", default=[], metavar="NAME=LO:HI[:N][:log]",
+                   help="grid of a map parameter (default ranges are built in)")
+    p.add_argument("--n", type=int, default=40, help="grid points per map axis")
+    p.add_argument("--out", default=None, help="output folder (maps, analysis.json)")
+    p.add_argument("--json", action="store_true", help="machine-readable output")
+    p.set_defaults(func=run)
+
+
+def _params(items: list[str]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for item in items:
+        if "=" not in item:
+            raise ConfigError(f"--param: expected K=V, got {item!r}")
+        k, text = item.split("=", 1)
+        try:
+            out[k.strip()] = json.loads(text)
+        except json.JSONDecodeError:
+            out[k.strip()] = text
+    return out
+
+
+def _grid(name: str, ranges: dict[str, str], n: int) -> np.ndarray:
+    if name not in _RANGES:
+        raise ConfigError(f"--map: expected parameters among {', '.join(_RANGES)}; got {name!r}")
+    lo, hi, log = _RANGES[name]
+    if name in ranges:
+        parts = ranges[name].split(":")
+        try:
+            lo, hi = float(parts[0]), float(parts[1])
+            n = int(parts[2]) if len(parts) > 2 and parts[2] != "log" else n
+        except (ValueError, IndexError):
+            raise ConfigError(f"--range {name}: expected LO:HI[:N][:log], "
+                              f"got {ranges[name]!r}") from None
+        log = parts[-1] == "log"
+    return np.geomspace(lo, hi, n) if log else np.linspace(lo, hi, n)
+
+
+def _vec(x: list[float]) -> Any:
+    return x[0] if len(x) == 1 else np.array(x)
+
+
+def run(args: argparse.Namespace) -> int:
+    from tddob.analysis import LinearPlant, LoopSpec, linearize, paper_loops, stability_map
+
+    ranges = {}
+    for item in args.range:
+        if "=" not in item:
+            raise ConfigError(f"--range: expected NAME=LO:HI[:N][:log], got {item!r}")
+        k, v = item.split("=", 1)
+        ranges[k.strip()] = v
+    out_dir = Path(args.out) if args.out else None
+    report: dict[str, Any] = {}
+
+    paper = args.paper or (args.robot == "two_link" and args.controller is None)
+    if paper:
+        Ts = args.T or [1e-4, 1e-3, 5e-3]
+        grav = args.gravity or "linearised"
+        rows = [r for T in Ts for r in paper_loops(T, gravity=grav,
+                                                   viscous=float(args.viscous[0]))]
+        report["paper"] = rows
+        if not args.json:
+            print("The paper's loops on two_link (Kp=80, Kd=40, M̂ = eq. 24, viscous "
+                  f"{args.viscous[0]:g} N m s/rad, Coulomb dropped, gravity {grav}):")
+            print(f"{'T [ms]':>7} {'figure':<34} {'controller':<17} {'where':<9} "
+                  f"{'q':<17} {'rho':>9} {'growth[1/s]':>12} {'f[Hz]':>7}  verdict")
+            for r in rows:
+                q = "[" + ", ".join(f"{x:.3f}" for x in r["q"]) + "]"
+                verdict = ("stable" if r["stable"] else "UNSTABLE") + (
+                    f", x2 in {math.log(2) / r['growth']:.3g} s" if r["growth"] > 0 else
+                    f", 1/e in {1 / -r['growth']:.3g} s")
+                print(f"{r['T'] * 1e3:7.2f} {r['figure']:<34} {r['controller']:<17} "
+                      f"{r['where']:<9} {q:<17} {r['rho']:9.6f} {r['growth']:12.4g} "
+                      f"{r['freq']:7.1f}  {verdict}")
+        if args.controller is None:
+            return _finish(report, out_dir, args)
+
+    name = args.controller or "pd"
+    params = _params(args.param)
+    Ts = args.T or [1e-3]
+    grav = args.gravity or "compensated"
+    if args.robot is None:
+        if args.m is None or args.mhat_scalar is None:
+            raise ConfigError("--m/--mhat-scalar: the scalar form needs --m and --mhat-scalar "
+                              "(or give a ROBOT)")
+        plant = LinearPlant.scalar(args.m, args.b if args.b is not None else 0.0)
+        Mhat: Any = np.array([[args.alpha * args.mhat_scalar]])
+    else:
+        from tddob import inertia
+        from tddob.cli.inspect import load_robot
+
+        robot = load_robot(args.robot)
+        q: Any = args.q
+        if q is None:
+            q = [1.355, 0.7854] if robot.name == "two_link" else robot.coordinates(
+                robot.neutral()).tolist()
+        visc = _vec(args.viscous) if args.b is None else args.b
+        plant = LinearPlant.from_robot(robot, q, viscous=visc, gravity=grav)
+        Mhat = args.alpha * inertia.extract(args.mhat, robot)
+    if name in ("ct", "stddob_exact"):
+        Mhat = None
+    results = []
+    for T in Ts:
+        spec = LoopSpec(name, Mhat, T, Kp=_vec(args.Kp), Kd=_vec(args.Kd),
+                        njoints=plant.nv, **params)
+        L = linearize(spec, plant)
+        results.append({**L.summary(), "spec": spec.to_dict(),
+                        "eigenvalues_abs_top": np.abs(L.eigenvalues[:6]).tolist()})
+        if not args.json:
+            print(f"{spec.label} on {plant.label} at T = {T:g} s: rho = {L.rho:.6f}, growth = "
+                  f"{L.growth:.4g} 1/s, freq = {L.freq:.3g} Hz, "
+                  f"{'stable' if L.stable else 'UNSTABLE'}")
+    report["loops"] = results
+    maps = []
+    for item in args.map:
+        names = [s.strip() for s in item.split(",")]
+        if len(names) != 2:
+            raise ConfigError(f"--map: expected two names X,Y, got {item!r}")
+        if out_dir is None:
+            raise ConfigError("--out: --map writes files; give an output folder")
+        spec = LoopSpec(name, Mhat, Ts[0], Kp=_vec(args.Kp), Kd=_vec(args.Kd),
+                        njoints=plant.nv, **params)
+        m = stability_map(spec, plant, (names[0], _grid(names[0], ranges, args.n)),
+                          (names[1], _grid(names[1], ranges, args.n)))
+        stem = f"map_{spec.controller}_{names[0]}_{names[1]}"
+        m.plot(out_dir / f"{stem}.png")
+        from tddob.io import write_json
+
+        write_json(out_dir / f"{stem}.json", _clean(m.to_dict()))
+        maps.append({"x": names[0], "y": names[1], "png": f"{stem}.png",
+                     "stable_fraction": float(np.mean(m.stable))})
+        if not args.json:
+            print(f"map {names[0]} x {names[1]}: {100 * np.mean(m.stable):.0f}% stable -> "
+                  f"{out_dir / (stem + '.png')}")
+    report["maps"] = maps
+    return _finish(report, out_dir, args)
+
+
+def _clean(obj: Any) -> Any:
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _clean(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_clean(v) for v in obj]
+    return obj
+
+
+def _finish(report: dict[str, Any], out_dir: Path | None, args: argparse.Namespace) -> int:
+    from tddob.cli import emit_json
+
+    if out_dir is not None:
+        from tddob.io import write_json
+
+        write_json(out_dir / "analysis.json", _clean(report))
+    if args.json:
+        emit_json(report)
+    return 0
