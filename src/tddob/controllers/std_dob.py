@@ -1,0 +1,202 @@
+"""Simplified time-delayed DOB, schemes 2 and 3: the paper's eq. (17)-(18).
+
+    tau(t) = K M̂ Ū_s(t) + tau(t - T)          (eq. 17)
+    Ū_s(t) = Kd ė(t) + Kp e(t)                  (eq. 18), e = q_d - q
+
+No acceleration is used. K = 1 is scheme 2 (Fig. 10), K = 2, 3 scheme 3 (Fig. 11). K is
+a scalar or per joint (diagonal). Order of K and M̂ for a per-joint K: eq. (17) prints
+K M̂ and eq. (19)'s M̂^-1 K^-1 = (K M̂)^-1 agrees, so the default ``K_side="left"`` is
+K M̂: row i of M̂ times k_i, i.e. joint i's torque increment is scaled by k_i (eq. 20's
+m̂_i k_i for a diagonal M̂). ``K_side="right"`` is the other reading, M̂ K (joint j's
+error weighted by k_j in every joint's torque); both coincide for a scalar K or a
+diagonal M̂.
+
+tau(t - T) is the torque *applied* over the previous period (``commit``), so the
+accumulator cannot wind up under saturation.
+
+Damping (NOT in the paper, off by default): ``D`` > 0 adds -D q̇ *outside* the
+accumulator,
+
+    s(t)   = K M̂ Ū_s(t) + s(t - T),    tau(t) = s(t) - D q̇(t),
+
+with s(t - T) = tau_applied(t - T) + D q̇(t - T), so the accumulator does not integrate
+the damping (which would make it -D q, a spring). For D = 0, s = tau.
+
+The disturbance estimate is the accumulated term s(t - T) that entered the last step.
+
+Fast form: with z = [q_d, v_d, q, v, s_prev], tau = G z with
+G = [KM̂Kp, KM̂Kd, -KM̂Kp, -KM̂Kd - D, I].
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from tddob import _validate as val
+from tddob.controllers import _common as cm
+from tddob.controllers.base import Measurement, ReferenceSample
+
+__all__ = ["STDDOBSpec", "STDDOB", "std_dob_torque", "std_dob_gain", "K_SIDES", "SLOTS"]
+
+PAPER_EQ = "eq. (17)-(18)"
+K_SIDES = ("left", "right")
+SLOTS = ("q_d", "v_d", "q", "v", "s_prev")
+
+
+def KM(Mhat: np.ndarray, K: np.ndarray, K_side: str) -> np.ndarray:
+    """K M̂ (``"left"``) or M̂ K (``"right"``) for a diagonal K (nv,); M̂ (..., nv, nv)."""
+    return K[:, None] * Mhat if K_side == "left" else Mhat * K[None, :]
+
+
+def std_dob_torque(q_d: np.ndarray, v_d: np.ndarray, q: np.ndarray, v: np.ndarray,
+                   s_prev: np.ndarray, Mhat: np.ndarray, Kp: np.ndarray, Kd: np.ndarray,
+                   K: np.ndarray, D: np.ndarray, K_side: str = "left"
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """Readable reference of eq. (17)-(18) with the damping option.
+
+    Args:
+        q_d, v_d, q, v: (..., nv); s_prev: (..., nv) the accumulator s(t - T) [N m]
+            (= tau_applied(t - T) + D q̇(t - T)).
+        Mhat: (nv, nv) or (B, nv, nv); Kp, Kd, K, D: (nv,).
+
+    Returns:
+        (tau, s): the torque s - D q̇ and the accumulator s = K M̂ Ū_s + s_prev, (..., nv).
+    """
+    Us = Kd * (v_d - v) + Kp * (q_d - q)
+    s = np.einsum("...ij,...j->...i", KM(Mhat, K, K_side), Us) + s_prev
+    return s - D * v, s
+
+
+def std_dob_gain(Mhat: np.ndarray, Kp: np.ndarray, Kd: np.ndarray, K: np.ndarray,
+                 D: np.ndarray, K_side: str = "left") -> np.ndarray:
+    """G (..., nv, 5nv) of tau = G [q_d, v_d, q, v, s_prev]."""
+    KMh = KM(Mhat, K, K_side)
+    A, B = cm.Mhat_times_diag(KMh, Kp), cm.Mhat_times_diag(KMh, Kd)
+    return cm.assemble(SLOTS, [{"q_d": A, "v_d": B, "q": -A, "v": -B - np.diag(D),
+                                "s_prev": np.ones(Mhat.shape[-1])}], Mhat)
+
+
+def _check_std_options(spec: Any, nv: int) -> None:
+    s = object.__setattr__
+    s(spec, "K", val.joint_vector("K", spec.K, nv, minimum=0.0, strict=True))
+    s(spec, "D", val.joint_vector("D", spec.D, nv, minimum=0.0))
+    s(spec, "K_side", val.choice("K_side", spec.K_side, K_SIDES))
+
+
+@dataclass(frozen=True, eq=False)
+class STDDOBSpec:
+    """What the STD DOB has.
+
+    Attributes:
+        nv: number of joints.
+        Mhat: (nv, nv) SPD, or (B, nv, nv) one per arm [kg m^2].
+        T: sampling time [s] (the law is per sample; T is recorded).
+        Kp: scalar or (nv,) [1/s^2], > 0.  Kd: scalar or (nv,) [1/s], >= 0.
+        tau_limit: None or scalar/(nv,) |tau| bound [N m] the controller saturates to.
+        K: scalar or (nv,) gain k > 0 (1: scheme 2; 2, 3: scheme 3).
+        D: scalar or (nv,) damping >= 0 [N m s/rad] outside the accumulator (not in the
+            paper; 0 = off).
+        K_side: "left" (K M̂, eq. 17) or "right" (M̂ K).
+    """
+
+    nv: int
+    Mhat: Any
+    T: float
+    Kp: Any
+    Kd: Any
+    tau_limit: Any = None
+    K: Any = 1.0
+    D: Any = 0.0
+    K_side: str = "left"
+
+    name = "stddob"
+
+    def __post_init__(self) -> None:
+        nv = val.positive_int("nv", self.nv)
+        Kp, Kd = cm.check_gains(self.Kp, self.Kd, nv)
+        s = object.__setattr__
+        s(self, "nv", nv)
+        s(self, "Mhat", cm.check_Mhat(self.Mhat, nv))
+        s(self, "T", val.positive_scalar("T", self.T))
+        s(self, "Kp", Kp)
+        s(self, "Kd", Kd)
+        s(self, "tau_limit", cm.check_tau_limit(self.tau_limit, nv))
+        _check_std_options(self, nv)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready."""
+        return {"name": self.name, "paper_eq": PAPER_EQ, "nv": self.nv,
+                "Mhat": cm.array_to_list(self.Mhat), "T": self.T,
+                "Kp": cm.array_to_list(self.Kp), "Kd": cm.array_to_list(self.Kd),
+                "tau_limit": cm.array_to_list(self.tau_limit), "K": cm.array_to_list(self.K),
+                "D": cm.array_to_list(self.D), "K_side": self.K_side,
+                "damping_not_in_paper": bool(np.any(self.D > 0))}
+
+
+class STDDOB:
+    """STD DOB, schemes 2-3 (eq. 17-18). See :class:`~tddob.controllers.base.Controller`."""
+
+    acceleration = None
+    ideal_gain = None
+    name = "stddob"
+
+    def __init__(self, spec: STDDOBSpec) -> None:
+        self.spec = spec
+        self.nv = spec.nv
+        self._Gt = cm.transpose_gain(
+            std_dob_gain(spec.Mhat, spec.Kp, spec.Kd, spec.K, spec.D, spec.K_side))
+        self._B = cm.batch_of(spec.Mhat)
+        self._damped = bool(np.any(spec.D > 0))
+        self._D = np.array(spec.D)
+        self._sat = cm.Saturation(spec.tau_limit) if spec.tau_limit is not None else None
+        self._phase = 0
+
+    @property
+    def disturbance_estimate(self) -> np.ndarray | None:
+        """The accumulated term s(t - T) that entered the last step [N m]."""
+        return self._s_used if self._phase else None
+
+    @property
+    def accumulator(self) -> np.ndarray | None:
+        """s(t - T) for the next step: tau_applied + D q̇ of the last commit [N m]."""
+        return self._s_prev if self._phase else None
+
+    def reset(self, q0: np.ndarray, v0: np.ndarray) -> None:
+        shape = cm.check_state_shape("q0", np.asarray(q0), self.nv, self._B)
+        cm.check_state_shape("v0", np.asarray(v0), self.nv, self._B)
+        self._alloc(shape)
+        self._phase = 1
+
+    def _alloc(self, shape: tuple[int, ...]) -> None:
+        nv = self.nv
+        self._z = np.zeros(shape[:-1] + (5 * nv,))
+        self._tau = np.zeros(shape)
+        self._s_prev = np.zeros(shape)
+        self._v_used = self._z[..., 3 * nv:4 * nv]
+        self._s_used = self._z[..., 4 * nv:]
+
+    def step(self, measurement: Measurement, reference: ReferenceSample) -> np.ndarray:
+        if self._phase != 1:
+            raise cm.not_ready(self._phase, self.name)
+        r, m = reference, measurement
+        np.concatenate((r.q, r.v, m.q, m.v, self._s_prev), axis=-1, out=self._z)
+        cm.apply_gain(self._z, self._gain(m), self._tau)
+        if self._sat is not None:
+            self._sat(self._tau)
+        self._phase = 2
+        return self._tau
+
+    def _gain(self, measurement: Measurement) -> np.ndarray:
+        return self._Gt
+
+    def commit(self, tau_applied: np.ndarray) -> None:
+        """s(t - T) of the next step = tau_applied + D q̇ (the damping is not accumulated)."""
+        if self._damped:
+            np.multiply(self._D, self._v_used, out=self._s_prev)
+            self._s_prev += tau_applied
+        else:
+            np.copyto(self._s_prev, tau_applied)
+        self._phase = 1
