@@ -1,0 +1,103 @@
+"""``tddob viz``: write a self-contained meshcat page of a Result's playback or of a robot.
+
+    tddob viz RESULT.npz --out anim.html [--robot NAME] [--fps 30] [--json]
+    tddob viz ROBOT --out robot.html [--json]          (a catalog name or a .urdf file)
+
+The page opens from disk in any browser and makes no network request.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+from tddob.errors import ConfigError
+
+
+def register(sub: Any) -> None:
+    p = sub.add_parser("viz", help="write a meshcat HTML page (Result playback or robot pose)",
+                       description=__doc__.splitlines()[0] if __doc__ else None)
+    p.add_argument("target", help="a saved Result (.npz) or a robot (catalog name or .urdf)")
+    p.add_argument("--out", required=True, help="the HTML file to write")
+    p.add_argument("--robot", default=None,
+                   help="the robot of a Result (default: the Result's metadata['robot'])")
+    p.add_argument("--fps", type=float, default=30.0, help="animation frames per second (30)")
+    p.add_argument("--json", action="store_true", help="print what was written as JSON")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from tddob import viz
+    from tddob.cli import emit_json
+
+    target = Path(args.target)
+    if target.suffix == ".npz":
+        if not target.is_file():
+            raise ConfigError(f"target: no such Result file {str(target)!r}")
+        result = _load_result(target)
+        robot = _robot(args.robot or _metadata(result).get("robot"), what="--robot")
+        pb = viz.animate(robot, result, fps=args.fps)
+        kind = "animation"
+    else:
+        robot = _robot(args.target, what="target")
+        pb = viz.pose(robot)
+        kind = "pose"
+    path = pb.save_html(args.out)
+    info = {"kind": kind, "out": str(path), "bytes": path.stat().st_size, **pb.summary()}
+    if args.json:
+        emit_json(info)
+    else:
+        print(f"wrote {path} ({info['bytes'] / 1e6:.1f} MB): {kind} of {pb.robot_name}, "
+              f"{pb.n_frames} frame(s), {info['n_triangles']} triangles")
+    return 0
+
+
+def _robot(name: Any, *, what: str) -> Any:
+    from tddob.robot import Robot
+
+    if not name:
+        raise ConfigError(f"{what}: the Result names no robot; pass --robot NAME")
+    name = str(name)
+    if name.endswith(".urdf") or Path(name).is_file():
+        return Robot.from_urdf(name)
+    return Robot.from_name(name)
+
+
+def _load_result(path: Path) -> Any:
+    """A Result via ``tddob.result.Result.load``; else the ``t``/``q`` arrays of a plain npz."""
+    import numpy as np
+
+    first: ConfigError | None = None
+    try:
+        from tddob.result import Result
+    except ImportError:
+        pass
+    else:
+        try:
+            return Result.load(path)
+        except ConfigError as e:  # not a saved Result: try a plain npz of t and q
+            first = e
+    with np.load(path, allow_pickle=False) as z:
+        if "t" not in z.files or "q" not in z.files:
+            if first is not None:
+                raise first
+            raise ConfigError(f"target: {path} holds no 't' and 'q' arrays (keys: {sorted(z.files)})")
+        meta: dict[str, Any] = {}
+        if "metadata" in z.files:
+            try:
+                meta = json.loads(str(z["metadata"]))
+            except ValueError:
+                meta = {}
+        return _NpzResult(np.asarray(z["t"]), np.asarray(z["q"]), meta)
+
+
+class _NpzResult:
+    def __init__(self, t: Any, q: Any, metadata: dict[str, Any]) -> None:
+        self.t, self.q, self.metadata = t, q, metadata
+
+
+def _metadata(result: Any) -> dict[str, Any]:
+    meta = getattr(result, "metadata", None)
+    return meta if isinstance(meta, dict) else {}
