@@ -1,0 +1,296 @@
+"""The outcome of one simulation: time-first arrays, metadata, success flag.
+
+A :class:`Result` is what :func:`tddob.simulate` returns and what metrics, plots, reports
+and sweeps consume. ``save`` writes one ``.npz`` (the arrays plus the metadata as a JSON
+string inside it) and a human-readable ``.json`` copy of the metadata beside it, both
+atomically (:mod:`tddob.io`); ``Result.load`` reads the ``.npz`` back exactly.
+"""
+
+from __future__ import annotations
+
+import io as _io
+import json
+import math
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from tddob.errors import ConfigError, DependencyMissingError, ShapeError
+from tddob.io import write_bytes, write_json
+
+__all__ = ["Result", "package_versions", "ARRAY_FIELDS"]
+
+#: the per-sample arrays of a Result, in order (d_hat may be None)
+ARRAY_FIELDS = ("t", "q", "theta", "v", "a", "tau_cmd", "tau_applied", "q_ref", "v_ref",
+                "a_ref", "friction", "disturbance", "d_hat")
+_META_KEY = "__metadata_json__"
+_FORMAT = 1
+
+
+def package_versions() -> dict[str, str]:
+    """Versions of tddob, pinocchio and numpy (stored in every Result)."""
+    import pinocchio as pin
+
+    from tddob import __version__
+
+    return {"tddob": __version__, "pinocchio": str(pin.__version__), "numpy": np.__version__}
+
+
+@dataclass(eq=False)
+class Result:
+    """One run, sampled at the logged sampling instants (N rows).
+
+    Attributes:
+        t: (N,) sampling instants [s].
+        q: (N, nq) true configurations (Pinocchio's; nq != nv for continuous joints).
+        theta: (N, nv) true joint coordinates [rad or m].
+        v: (N, nv) true joint velocities [rad/s].
+        a: (N, nv) plant acceleration at t_k under tau_applied_k [rad/s^2].
+        tau_cmd: (N, nv) the controller's torque (for ``"ideal"`` controllers, the
+            closed-loop tau0 - G a) [N m].
+        tau_applied: (N, nv) after saturation, held over [t_k, t_k+1) [N m].
+        q_ref, v_ref, a_ref: (N, nv) the reference at t_k.
+        friction: (N, nv) the plant's friction f(v_k) at t_k [N m].
+        disturbance: (N, nv) the external disturbance d(t_k) [N m].
+        d_hat: (N, nv) the controller's disturbance estimate, or None.
+        metadata: robot, controller spec, T, substeps, integrator, seed, versions, ...
+        success: False when the run diverged; message says what happened and when.
+        diverged_at: the sampling instant at which divergence was detected [s], or None.
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    theta: np.ndarray
+    v: np.ndarray
+    a: np.ndarray
+    tau_cmd: np.ndarray
+    tau_applied: np.ndarray
+    q_ref: np.ndarray
+    v_ref: np.ndarray
+    a_ref: np.ndarray
+    friction: np.ndarray
+    disturbance: np.ndarray
+    d_hat: np.ndarray | None = None
+    metadata: dict[str, Any] = field(default_factory=dict)
+    success: bool = True
+    message: str = ""
+    diverged_at: float | None = None
+
+    def __post_init__(self) -> None:
+        # metadata is kept as its JSON image (tuples -> lists, numpy scalars -> numbers),
+        # so that a saved and loaded Result equals the one in memory
+        self.metadata = json.loads(json.dumps(self.metadata, default=_np_default))
+        self.t = np.asarray(self.t, dtype=float)
+        if self.t.ndim != 1:
+            raise ShapeError(f"t: expected shape (N,), got {self.t.shape}")
+        N = self.t.size
+        for name in ARRAY_FIELDS[1:]:
+            arr = getattr(self, name)
+            if arr is None:
+                if name != "d_hat":
+                    raise ConfigError(f"{name}: required, got None")
+                continue
+            arr = np.asarray(arr, dtype=float)
+            if arr.ndim != 2 or arr.shape[0] != N:
+                raise ShapeError(f"{name}: expected shape ({N}, n), got {arr.shape}")
+            setattr(self, name, arr)
+
+    # ----------------------------------------------------------------- views
+    @property
+    def nv(self) -> int:
+        return int(self.theta.shape[1])
+
+    @property
+    def joint_names(self) -> list[str]:
+        names = self.metadata.get("joint_names")
+        return list(names) if names and len(names) == self.nv else \
+            [f"joint{j + 1}" for j in range(self.nv)]
+
+    @property
+    def error(self) -> np.ndarray:
+        """e = q_ref - theta, (N, nv) [rad or m]."""
+        return self.q_ref - self.theta
+
+    def __len__(self) -> int:
+        return int(self.t.size)
+
+    def __repr__(self) -> str:
+        md = self.metadata
+        ctrl = md.get("controller", {}).get("name", "?") if isinstance(md.get("controller"),
+                                                                      dict) else "?"
+        return (f"Result({md.get('robot', '?')}, controller={ctrl}, N={len(self)}, "
+                f"T={md.get('T', '?')}, success={self.success}, message={self.message!r})")
+
+    # ------------------------------------------------------------ conversion
+    def to_dataframe(self) -> Any:
+        """A pandas DataFrame indexed by t, one column per array and joint (``q_ref[joint1]``)."""
+        try:
+            import pandas as pd
+        except ImportError as e:
+            raise DependencyMissingError(
+                "to_dataframe needs pandas (pip install 'tddob[tables]')") from e
+        cols: dict[str, np.ndarray] = {}
+        names = self.joint_names
+        for name in ARRAY_FIELDS[1:]:
+            arr = getattr(self, name)
+            if arr is None:
+                continue
+            labels = ([f"q{i}" for i in range(arr.shape[1])] if name == "q" else names)
+            for j in range(arr.shape[1]):
+                cols[f"{name}[{labels[j]}]"] = arr[:, j]
+        return pd.DataFrame(cols, index=pd.Index(self.t, name="t"))
+
+    # --------------------------------------------------------------- storage
+    def save(self, path: str | Path) -> Path:
+        """Write ``path`` (.npz: arrays + metadata) and ``path`` with suffix .json (metadata).
+
+        Both are written atomically. Returns the .npz path.
+        """
+        path = Path(path)
+        header = {"format": _FORMAT, "success": bool(self.success), "message": self.message,
+                  "diverged_at": self.diverged_at, "metadata": self.metadata}
+        text = json.dumps(header, allow_nan=True)
+        arrays: dict[str, Any] = {name: getattr(self, name) for name in ARRAY_FIELDS
+                                  if getattr(self, name) is not None}
+        arrays[_META_KEY] = np.array(text)
+        buf = _io.BytesIO()
+        np.savez(buf, **arrays)
+        write_bytes(path, buf.getvalue())
+        write_json(path.with_suffix(".json"), _json_safe(header))
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path) -> Result:
+        """Read a Result written by :meth:`save`."""
+        path = Path(path)
+        if not path.is_file():
+            raise ConfigError(f"path: no such file {str(path)!r}")
+        with np.load(path, allow_pickle=False) as z:
+            if _META_KEY not in z.files:
+                raise ConfigError(f"path: {path.name} is not a tddob Result (no metadata)")
+            header = json.loads(str(z[_META_KEY]))
+            arrays: dict[str, Any] = {name: z[name] if name in z.files else None
+                                      for name in ARRAY_FIELDS}
+        return cls(**arrays, metadata=header["metadata"], success=header["success"],
+                   message=header["message"], diverged_at=header["diverged_at"])
+
+    def equals(self, other: Result) -> bool:
+        """Exact equality of every array (NaN = NaN), the metadata and the flags."""
+        for f in fields(self):
+            a, b = getattr(self, f.name), getattr(other, f.name)
+            if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+                if a is None or b is None or a.shape != b.shape or a.dtype != b.dtype:
+                    return False
+                if not np.array_equal(a, b, equal_nan=True):
+                    return False
+            elif a != b:
+                return False
+        return True
+
+    # --------------------------------------------------------------- figures
+    def plot(self, path: str | Path | None = None, *, joints: Any = None) -> Any:
+        """Per joint: desired vs actual position, tracking error, commanded/applied torque.
+
+        Args:
+            path: if given, the figure is also written there (atomically; PNG by suffix).
+            joints: indices of the joints to show (default all).
+
+        Returns:
+            The matplotlib Figure.
+        """
+        Figure = _figure_class()
+        idx = list(range(self.nv)) if joints is None else [int(j) for j in joints]
+        names = self.joint_names
+        fig = Figure(figsize=(12, 2.3 * len(idx) + 0.8), layout="constrained")
+        axes = fig.subplots(len(idx), 3, squeeze=False, sharex=True)
+        e = self.error
+        for r, j in enumerate(idx):
+            ax = axes[r][0]
+            ax.plot(self.t, self.q_ref[:, j], "--", color="0.4", label="desired")
+            ax.plot(self.t, self.theta[:, j], color="C0", label="actual")
+            ax.set_ylabel(f"{names[j]}\nposition [rad]")
+            ax = axes[r][1]
+            ax.plot(self.t, e[:, j], color="C3")
+            ax.axhline(0.0, color="0.7", lw=0.8)
+            ax.set_ylabel("error [rad]")
+            ax = axes[r][2]
+            ax.plot(self.t, self.tau_cmd[:, j], color="C1", lw=0.8, label="commanded")
+            ax.step(self.t, self.tau_applied[:, j], where="post", color="C2", lw=0.8,
+                    label="applied")
+            ax.set_ylabel("torque [N m]")
+        axes[0][0].legend(loc="best", fontsize="small")
+        axes[0][2].legend(loc="best", fontsize="small")
+        for c in range(3):
+            axes[-1][c].set_xlabel("t [s]")
+        fig.suptitle(self._title())
+        if path is not None:
+            _save_figure(fig, path)
+        return fig
+
+    def plot_friction(self, path: str | Path | None = None) -> Any:
+        """The plant's friction torque per joint at the sampling instants (the paper's Fig. 6)."""
+        Figure = _figure_class()
+        names = self.joint_names
+        fig = Figure(figsize=(8, 2.2 * self.nv + 0.6), layout="constrained")
+        axes = fig.subplots(self.nv, 1, squeeze=False, sharex=True)
+        for j in range(self.nv):
+            ax = axes[j][0]
+            ax.plot(self.t, self.friction[:, j], color="C4", lw=0.8, label="friction f(v_k)")
+            if np.any(self.disturbance[:, j]):
+                ax.plot(self.t, self.disturbance[:, j], color="C5", lw=0.8,
+                        label="disturbance d(t_k)")
+                ax.legend(loc="best", fontsize="small")
+            ax.set_ylabel(f"{names[j]}\n[N m]")
+        axes[-1][0].set_xlabel("t [s]")
+        fig.suptitle("friction torque: " + self._title())
+        if path is not None:
+            _save_figure(fig, path)
+        return fig
+
+    def _title(self) -> str:
+        md = self.metadata
+        ctrl = md.get("controller", {})
+        name = ctrl.get("name", "?") if isinstance(ctrl, dict) else "?"
+        status = "" if self.success else f"  [{self.message}]"
+        return f"{md.get('robot', '?')}  {name}  T = {md.get('T', '?')} s{status}"
+
+
+def _figure_class() -> Any:
+    try:
+        from matplotlib.figure import Figure
+    except ImportError as e:
+        raise DependencyMissingError("plotting needs matplotlib (pip install matplotlib)") from e
+    return Figure
+
+
+def _save_figure(fig: Any, path: str | Path) -> Path:
+    """Write a matplotlib Figure atomically (the format follows the suffix, PNG by default)."""
+    from tddob.io import atomic_path
+
+    path = Path(path)
+    fmt = path.suffix.lstrip(".") or "png"
+    with atomic_path(path, suffix=f".{fmt}") as tmp:
+        fig.savefig(tmp, dpi=110, format=fmt)
+    return path
+
+
+def _np_default(obj: Any) -> Any:
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    raise TypeError(f"metadata: {type(obj).__name__} is not JSON-serialisable")
+
+
+def _json_safe(obj: Any) -> Any:
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {str(k): _json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_json_safe(v) for v in obj]
+    if isinstance(obj, np.generic):
+        return _json_safe(obj.item())
+    return obj

@@ -1,0 +1,470 @@
+"""The sampled-data closed loop: a controller at t_k = k T, a continuous plant in between.
+
+Timing, per sampling instant t_k = k T (k = 0 .. N, N = floor(duration / T)):
+
+1. the state (q_k, v_k) is checked (divergence stops the run, see below);
+2. the reference is sampled at t_k; the sensors read theta_k, v_k (joint coordinates);
+   an accelerometer (``controller.acceleration == "sensor"``) reads the plant's
+   acceleration at t_k caused by the torque held over the previous period
+   (a_k^- = ABA(q_k, v_k, tau_{k-1} - f(v_k) + d(t_k)), tau_{-1} = 0), plus its noise;
+3. ``tau_cmd = controller.step(meas, ref)``; for ``acceleration == "ideal"`` the
+   algebraic loop is closed here (see :func:`solve_ideal_loop`);
+4. ``tau_applied = clip(tau_cmd, -tau_limit, tau_limit)``; ``controller.commit(tau_applied)``;
+5. tau_applied is held (zero-order hold) over [t_k, t_k+1) while the plant advances by
+   ``substeps`` steps of h = T / substeps with Pinocchio's ABA (``pin.aba`` directly):
+   semi-implicit (symplectic) Euler, v <- v + h a(q, v); q <- q (+) h v, or classic RK4.
+   ``pin.integrate`` handles joints with nq != nv (continuous joints); friction f(v) and
+   the disturbance d(t) are re-evaluated at every sub-step (and RK4 stage).
+
+What is logged at row k (every ``log_every``-th instant, and the instant N itself
+when N is a multiple of log_every): the true state (q_k, theta_k, v_k), the torques of
+step 3/4, the reference, and the plant's friction f(v_k), disturbance d(t_k) and
+acceleration a_k^+ = ABA(q_k, v_k, tau_applied_k - f(v_k) + d(t_k)) *at t_k*, i.e. the
+values the first sub-step of the period uses; within the period, with substeps > 1,
+friction and acceleration change and are not logged. So each logged row satisfies
+M(q_k) a_k + h(q_k, v_k) + f_k = tau_applied_k + d_k exactly.
+
+Divergence: at every sampling instant the state must be finite with |theta| <= q_bound
+and |v| <= v_bound (per entry). Otherwise the run stops: ``success=False``, the message
+gives the time, ``diverged_at`` = t_k (resolution T), and the arrays hold only the rows
+before it (and rows with a non-finite value are dropped too).
+
+The loop is written for one arm ((nv,) arrays); a batched loop ((B, nv)) can reuse the
+kernels of :mod:`tddob.plant` and the same order of operations in a separate function.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+
+from tddob import _validate as val
+from tddob.controllers.base import Controller, Measurement, ReferenceSample
+from tddob.errors import ConfigError, ShapeError, SimulationError
+from tddob.plant import Plant
+from tddob.references import Reference, new_sample
+from tddob.result import Result, package_versions
+
+__all__ = ["simulate", "solve_ideal_loop", "INTEGRATORS"]
+
+log = logging.getLogger(__name__)
+
+INTEGRATORS = ("euler", "rk4")
+
+
+def solve_ideal_loop(M: np.ndarray, G: np.ndarray, tau0: np.ndarray, h: np.ndarray,
+                     f: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Close the algebraic loop of an ``"ideal"`` acceleration controller.
+
+    The controller gives tau = tau0 - G a; the plant obeys M a + h + f = tau + d. So
+    (M + G) a = tau0 - h - f + d and tau = tau0 - G a.
+
+    Args:
+        M: (nv, nv) the plant's mass matrix at t_k. G: (nv, nv) the controller's gain.
+        tau0, h, f, d: (nv,) [N m].
+
+    Returns:
+        (a, tau): (nv,) [rad/s^2], (nv,) [N m].
+    """
+    a = np.linalg.solve(M + G, tau0 - h - f + d)
+    return a, tau0 - G @ a
+
+
+def _spec_dict(controller: Any) -> dict[str, Any]:
+    spec = getattr(controller, "spec", None)
+    if spec is not None and hasattr(spec, "to_dict"):
+        try:
+            d = dict(spec.to_dict())
+        except Exception as e:  # a broken to_dict must not lose a finished run
+            d = {"error": f"spec.to_dict() failed: {e}"}
+        d.setdefault("name", getattr(spec, "name", getattr(controller, "name", None)))
+        return d
+    return {"name": getattr(controller, "name", type(controller).__name__),
+            "class": type(controller).__name__}
+
+
+def simulate(plant: Plant, controller: Controller, reference: Reference, *, T: float,
+             duration: float, q0: Any = None, v0: Any = None, substeps: int = 1,
+             integrator: str = "euler", log_every: int = 1, seed: int | None = None,
+             progress: bool = False, q_bound: float = 1e3, v_bound: float = 1e4,
+             check_reference: str = "warn") -> Result:
+    """Run ``controller`` against ``plant`` following ``reference`` (see the module docstring).
+
+    Args:
+        plant: the arm and its friction, limits, disturbances, sensors.
+        controller: follows :mod:`tddob.controllers.base` (never receives the Robot).
+        reference: a :class:`~tddob.references.Reference` with the plant's nv.
+        T: sampling time [s], > 0.
+        duration: simulated time [s]; N = floor(duration / T) periods (>= 1).
+        q0, v0: (nv,) initial joint coordinates [rad] and velocities [rad/s]; default
+            the reference at t = 0.
+        substeps: plant steps per sampling period (h = T / substeps).
+        integrator: ``"euler"`` (semi-implicit) or ``"rk4"``.
+        log_every: log every n-th sampling instant (memory: N / log_every rows).
+        seed: seeds the one Generator the sensors draw from; None draws fresh entropy
+            (the seed actually used is stored in the metadata, so any run can be repeated).
+        progress: show a tqdm bar.
+        q_bound, v_bound: divergence bounds on |theta| [rad] and |v| [rad/s].
+        check_reference: ``"warn"``, ``"error"`` or ``"ignore"``: what a reference outside
+            the joint limits does (see :meth:`Reference.check`).
+
+    Returns:
+        A :class:`~tddob.result.Result` (``success=False`` with a message on divergence).
+
+    Raises:
+        ConfigError / ShapeError: invalid arguments; SimulationError: the controller
+        does not follow the protocol.
+    """
+    # ----------------------------------------------------------------- validation
+    if not isinstance(plant, Plant):
+        raise ConfigError(f"plant: expected a tddob Plant, got {type(plant).__name__}")
+    robot = plant.robot
+    nq, nv = robot.nq, robot.nv
+    if not isinstance(reference, Reference):
+        raise ConfigError(f"reference: expected a tddob Reference, got {type(reference).__name__}")
+    for attr in ("step", "commit", "reset"):
+        if not callable(getattr(controller, attr, None)):
+            raise SimulationError(f"controller: {type(controller).__name__} has no {attr}() "
+                                  "(see tddob.controllers.base.Controller)")
+    if getattr(controller, "nv", None) != nv:
+        raise ShapeError(f"controller: expected nv = {nv} for {robot.name}, "
+                         f"got nv = {getattr(controller, 'nv', None)}")
+    acc_mode = getattr(controller, "acceleration", None)
+    if acc_mode not in (None, "sensor", "ideal"):
+        raise SimulationError(f"controller.acceleration: expected None, 'sensor' or 'ideal', "
+                              f"got {acc_mode!r}")
+    has_dh = hasattr(controller, "disturbance_estimate")
+    T = val.positive_scalar("T", T)
+    duration = val.positive_scalar("duration", duration)
+    substeps = val.positive_int("substeps", substeps)
+    integrator = val.choice("integrator", integrator, INTEGRATORS)
+    log_every = val.positive_int("log_every", log_every)
+    q_bound = val.positive_scalar("q_bound", q_bound)
+    v_bound = val.positive_scalar("v_bound", v_bound)
+    n = int(math.floor(duration / T + 1e-9))
+    if n < 1:
+        raise ConfigError(f"duration: expected >= T = {T:g} s, got {duration:g} s")
+    if seed is None:
+        seed = int(np.random.SeedSequence().entropy)  # type: ignore[arg-type]
+    elif isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ConfigError(f"seed: expected an integer >= 0 or None, got {seed!r}")
+    seed = int(seed)
+    reference.check(robot, t_end=n * T, on_violation=check_reference)
+
+    ref0 = new_sample(nv)
+    reference.sample(0.0, ref0)
+    theta0 = ref0.q.copy() if q0 is None else val.finite_array("q0", q0, (nv,))
+    v_init = ref0.v.copy() if v0 is None else val.finite_array("v0", v0, (nv,))
+    G = None
+    if acc_mode == "ideal":
+        G = getattr(controller, "ideal_gain", None)
+        if G is None:
+            raise SimulationError("controller: acceleration == 'ideal' but ideal_gain is None")
+        G = np.asarray(G, dtype=float)
+        if G.shape == (nv,):
+            G = np.diag(G)
+        if G.shape != (nv, nv) or not np.all(np.isfinite(G)):
+            raise SimulationError(f"controller.ideal_gain: expected a finite ({nv}, {nv}), "
+                                  f"got shape {G.shape}")
+
+    # ------------------------------------------------------------------- buffers
+    # One packed row holds everything that is logged per instant, so that logging is
+    # one row copy: [q (nq) | v | a | tau_cmd | tau_applied | q_ref | v_ref | a_ref | f | d].
+    model = robot.model
+    data = model.createData()  # our own: robot.data may be in use elsewhere
+    vector_space = nq == nv  # revolute / prismatic only: q is theta, integrate is +
+    q_neutral = pin.neutral(model)
+    width = nq + 9 * nv
+    buf = np.zeros(width)
+    offsets = _layout(nq, nv)
+    q, v, a_slot, cmd_slot, tau_app, qr, vr, ar, f, d = (buf[s] for s in offsets)
+    qv = buf[: nq + nv]  # the state, for the one-dot divergence check
+    q[:] = theta0 if vector_space else pin.integrate(model, q_neutral, theta0)
+    v[:] = v_init
+    theta = q if vector_space else pin.difference(model, q_neutral, q)
+    ref = ReferenceSample(qr, vr, ar)
+    reference.sample(0.0, ref)
+
+    rng = np.random.default_rng(seed)
+    sensors = plant.start_sensors(T, rng)
+    meas_qv = np.empty(2 * nv)  # measured q and v side by side: one copy without sensors
+    meas_q, meas_v = meas_qv[:nv], meas_qv[nv:]
+    meas_a = np.zeros(nv) if acc_mode == "sensor" else None
+    meas = Measurement(0.0, meas_q, meas_v, meas_a)
+    exact_qv = sensors is None and vector_space
+
+    fric = plant._friction_kernel
+    dist = plant._disturbance_kernel
+    lim = plant.tau_limit
+    neg_lim = None if lim is None else -lim
+    u = np.zeros(nv)  # tau_applied - f + d, the torque ABA sees
+    u_is_tau = fric is None and dist is None
+    tmp = np.empty(nv)
+    tau_prev = np.zeros(nv)  # tau_{-1} = 0 for the accelerometer
+    h = T / substeps
+
+    n_rows = n // log_every + 1
+    L_t = np.empty(n_rows)
+    L = np.empty((n_rows, width))
+    L_dh: np.ndarray | None = None
+
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=n, unit="step", desc=f"simulate {robot.name}", mininterval=0.5)
+    bar_every = max(1, n // 200)
+
+    controller.reset(theta0.copy(), v_init.copy())
+    if sensors is not None:
+        sensors.reset(theta, v, meas_q, meas_v)
+    # fast divergence test: |x|^2 < min(bound)^2 on x = (q, v) implies both bounds hold
+    # (and is False for NaN / inf); only when it fails is the exact test run
+    fast2 = min(q_bound, v_bound) ** 2 if vector_space else v_bound ** 2
+    saturated_ideal = 0
+    row = 0
+    next_log = 0
+    diverged_at: float | None = None
+    message = "completed"
+    aba = pin.aba
+    integrate = pin.integrate
+    difference = pin.difference
+    copyto = np.copyto
+    step = controller.step
+    commit = controller.commit
+    sample = reference.sample
+    rk4 = integrator == "rk4"
+    wall = time.perf_counter()
+
+    k = 0
+    for k in range(n + 1):
+        t = k * T
+        # --------------------------------------------------------- 1. divergence
+        if not (qv @ qv < fast2):
+            bad = _divergence(theta, v, q, q_bound, v_bound)
+            if bad:
+                diverged_at = t
+                message = f"diverged at t = {t:.6g} s (step {k}): {bad}"
+                break
+        # ------------------------------------------------------ 2. measurements
+        sample(t, ref)
+        meas.t = t
+        if exact_qv:
+            copyto(meas_qv, qv)
+        elif sensors is None:
+            copyto(meas_q, theta)
+            copyto(meas_v, v)
+        elif k > 0:
+            sensors.read(theta, v, meas_q, meas_v)
+        if fric is not None:
+            fric(v, f)
+        if dist is not None:
+            dist(t, d)
+        if meas_a is not None:
+            np.subtract(tau_prev, f, out=u)
+            if dist is not None:
+                u += d
+            a_minus = aba(model, data, q, v, u)
+            if sensors is None:
+                copyto(meas_a, a_minus)
+            else:
+                sensors.read_acceleration(a_minus, meas_a)
+        # -------------------------------------------------------- 3-4. control
+        tau_cmd = step(meas, ref)
+        if G is not None:
+            M = pin.crba(model, data, q)
+            M = np.triu(M) + np.triu(M, 1).T
+            hq = pin.nonLinearEffects(model, data, q, v)
+            _, tau_cmd = solve_ideal_loop(M, G, np.asarray(tau_cmd, dtype=float), hq, f, d)
+        if lim is None:
+            copyto(tau_app, tau_cmd)
+        else:
+            np.clip(tau_cmd, neg_lim, lim, out=tau_app)
+            if G is not None and np.any(tau_app != tau_cmd):
+                if saturated_ideal == 0:
+                    log.warning("ideal acceleration loop: torque saturated at t = %.6g s; the "
+                                "algebraic loop's solution is approximate while saturated", t)
+                saturated_ideal += 1
+        commit(tau_app)
+        # ------------------------------------- first stage (logged acceleration)
+        if u_is_tau:
+            a = aba(model, data, q, v, tau_app)
+        else:
+            np.subtract(tau_app, f, out=u)
+            if dist is not None:
+                u += d
+            a = aba(model, data, q, v, u)
+        if k == next_log:
+            copyto(a_slot, a)
+            copyto(cmd_slot, tau_cmd)
+            L[row] = buf
+            L_t[row] = t
+            if has_dh:
+                dh = controller.disturbance_estimate
+                if dh is not None:
+                    if L_dh is None:
+                        L_dh = np.full((n_rows, nv), np.nan)
+                    L_dh[row] = dh
+            row += 1
+            next_log += log_every
+        if k == n:
+            break
+        if bar is not None and (k + 1) % bar_every == 0:
+            bar.update(bar_every)
+        # ----------------------------------------------- 5. plant over [t_k, t_k+1)
+        if meas_a is not None:
+            copyto(tau_prev, tau_app)
+        if not rk4:
+            for j in range(substeps):
+                if j > 0:
+                    if u_is_tau:
+                        a = aba(model, data, q, v, tau_app)
+                    else:
+                        a = _accel(model, data, q, v, tau_app, fric, dist, t + j * h, f, d, u)
+                np.multiply(a, h, out=tmp)
+                v += tmp
+                if vector_space:
+                    np.multiply(v, h, out=tmp)
+                    q += tmp
+                else:
+                    copyto(q, integrate(model, q, v * h))
+        else:
+            for j in range(substeps):
+                tj = t + j * h
+                if j > 0:
+                    a = _accel(model, data, q, v, tau_app, fric, dist, tj, f, d, u)
+                q_new, v_new = _rk4_step(model, data, q, v, a, tau_app, fric, dist, tj, h, f, d,
+                                         u, vector_space)
+                copyto(q, q_new)
+                copyto(v, v_new)
+        if not vector_space:
+            theta = difference(model, q_neutral, q)
+    if bar is not None:
+        bar.update(max(0, n - bar.n))
+        bar.close()
+    wall = time.perf_counter() - wall
+
+    # -------------------------------------------------------------- the Result
+    names = ("q", "v", "a", "tau_cmd", "tau_applied", "q_ref", "v_ref", "a_ref", "friction",
+             "disturbance")
+    arrays = {"t": L_t[:row]}
+    for name, s in zip(names, offsets, strict=True):
+        arrays[name] = L[:row, s].copy()
+    del L
+    if L_dh is not None:
+        arrays["d_hat"] = L_dh[:row]
+    rows = row
+    if diverged_at is not None:
+        rows = _finite_prefix(arrays, rows)
+        arrays = {key: arr[:rows] for key, arr in arrays.items()}
+    if vector_space:
+        arrays["theta"] = arrays["q"].copy()
+    else:
+        arrays["theta"] = np.array([pin.difference(model, q_neutral, qi) for qi in arrays["q"]]
+                                   ).reshape(rows, nv)
+    if diverged_at is None and saturated_ideal:
+        message = (f"completed; ideal acceleration loop saturated at {saturated_ideal} "
+                   "sampling instants (solution approximate there)")
+    metadata = {
+        "robot": robot.name, "variant": robot.variant, "joint_names": robot.joint_names,
+        "nq": nq, "nv": nv,
+        "controller": _spec_dict(controller),
+        "acceleration": acc_mode,
+        "reference": reference.to_dict(),
+        "plant": plant.describe(),
+        "T": T, "duration": duration, "n_steps": n, "substeps": substeps,
+        "integrator": integrator, "log_every": log_every, "seed": seed,
+        "q0": theta0.tolist(), "v0": v_init.tolist(),
+        "q_bound": q_bound, "v_bound": v_bound,
+        "ideal_loop_saturated_steps": saturated_ideal,
+        "wall_time_s": wall, "steps_done": k,
+        "versions": package_versions(),
+    }
+    return Result(**arrays, metadata=metadata, success=diverged_at is None, message=message,
+                  diverged_at=diverged_at)
+
+
+def _layout(nq: int, nv: int) -> list[slice]:
+    """Slices of the packed row: q (nq), then nine (nv,) blocks."""
+    out = [slice(0, nq)]
+    start = nq
+    for _ in range(9):
+        out.append(slice(start, start + nv))
+        start += nv
+    return out
+
+
+def _divergence(theta: np.ndarray, v: np.ndarray, q: np.ndarray, q_bound: float,
+                v_bound: float) -> str:
+    """'' if the state is fine, else what is wrong (the slow, exact check)."""
+    if not (np.all(np.isfinite(q)) and np.all(np.isfinite(v)) and np.all(np.isfinite(theta))):
+        return "non-finite state"
+    if np.max(np.abs(theta)) > q_bound:
+        j = int(np.argmax(np.abs(theta)))
+        return f"|theta[{j}]| = {abs(theta[j]):.3g} > q_bound = {q_bound:g}"
+    if np.max(np.abs(v)) > v_bound:
+        j = int(np.argmax(np.abs(v)))
+        return f"|v[{j}]| = {abs(v[j]):.3g} > v_bound = {v_bound:g}"
+    return ""
+
+
+def _finite_prefix(arrays: dict[str, np.ndarray], rows: int) -> int:
+    """The number of leading rows in which every array is finite."""
+    ok = np.ones(rows, dtype=bool)
+    for key, arr in arrays.items():
+        if key == "d_hat":
+            continue
+        part = arr[:rows]
+        ok &= np.isfinite(part).all(axis=1) if part.ndim == 2 else np.isfinite(part)
+    dh = arrays.get("d_hat")
+    if dh is not None:
+        ok &= np.isfinite(dh[:rows]).all(axis=1)
+    bad = np.flatnonzero(~ok)
+    return int(bad[0]) if bad.size else rows
+
+
+def _accel(model: Any, data: Any, q: np.ndarray, v: np.ndarray, tau: np.ndarray,
+           fric: Any, dist: Any, t: float, f: np.ndarray, d: np.ndarray,
+           u: np.ndarray) -> np.ndarray:
+    """ABA(q, v, tau - f(v) + d(t)) (f, d, u are scratch, overwritten)."""
+    if fric is None and dist is None:
+        return pin.aba(model, data, q, v, tau)
+    np.copyto(u, tau)
+    if fric is not None:
+        fric(v, f)
+        u -= f
+    if dist is not None:
+        dist(t, d)
+        u += d
+    return pin.aba(model, data, q, v, u)
+
+
+def _rk4_step(model: Any, data: Any, q: np.ndarray, v: np.ndarray, a1: np.ndarray,
+              tau: np.ndarray, fric: Any, dist: Any, t: float, h: float, f: np.ndarray,
+              d: np.ndarray, u: np.ndarray, vector_space: bool) -> tuple[np.ndarray, np.ndarray]:
+    """One classic RK4 step of (q' = v, v' = a(q, v, t)) with the torque held.
+
+    On the configuration manifold the stages are q (+) c v (pin.integrate); for the
+    abelian joints of fixed-base arms (revolute, prismatic, continuous) this equals RK4
+    in joint coordinates.
+    """
+    def add(qa: np.ndarray, dv: np.ndarray) -> np.ndarray:
+        return qa + dv if vector_space else pin.integrate(model, qa, dv)
+
+    half = 0.5 * h
+    v1 = v
+    q2, v2 = add(q, half * v1), v + half * a1
+    a2 = _accel(model, data, q2, v2, tau, fric, dist, t + half, f, d, u)
+    q3, v3 = add(q, half * v2), v + half * a2
+    a3 = _accel(model, data, q3, v3, tau, fric, dist, t + half, f, d, u)
+    q4, v4 = add(q, h * v3), v + h * a3
+    a4 = _accel(model, data, q4, v4, tau, fric, dist, t + h, f, d, u)
+    c = h / 6.0
+    v_new = v + c * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+    q_new = add(q, c * (v1 + 2.0 * v2 + 2.0 * v3 + v4))
+    return q_new, v_new

@@ -1,0 +1,109 @@
+"""Result: exact save/load round trip, DataFrame, plots."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from tddob.errors import ConfigError, ShapeError
+from tddob.plant import Friction, Plant, Sensors
+from tddob.references import Step
+from tddob.result import Result
+from tddob.simulation import simulate
+
+
+class EstimatingPD:
+    acceleration = None
+    ideal_gain = None
+
+    def __init__(self):
+        self.nv = 2
+        self.disturbance_estimate = None
+
+    def reset(self, q0, v0):
+        self.disturbance_estimate = None
+
+    def step(self, meas, ref):
+        return 30.0 * (ref.q - meas.q) - 5.0 * meas.v
+
+    def commit(self, tau):
+        self.disturbance_estimate = np.sin(tau)
+
+
+@pytest.fixture(scope="module")
+def result(two_link):
+    plant = Plant(two_link, friction=Friction.paper(), sensors=Sensors(position_noise=1e-4))
+    return simulate(plant, EstimatingPD(), Step([1.355, 0.7854]), T=1e-3, duration=0.2,
+                    q0=[0.7854, -0.7854], v0=[0, 0], seed=11)
+
+
+def test_save_load_round_trip_is_exact(result, tmp_path):
+    path = result.save(tmp_path / "run" / "result.npz")
+    back = Result.load(path)
+    assert back.equals(result)
+    for name in ("t", "q", "theta", "v", "a", "tau_cmd", "tau_applied", "d_hat"):
+        assert getattr(back, name).tobytes() == getattr(result, name).tobytes()
+    assert back.metadata == result.metadata
+    assert (back.success, back.message, back.diverged_at) == (result.success, result.message,
+                                                               result.diverged_at)
+    side = json.loads((tmp_path / "run" / "result.json").read_text())
+    assert side["metadata"]["seed"] == 11
+    assert not list((tmp_path / "run").glob(".*"))  # no temporaries left behind
+
+
+def test_round_trip_without_d_hat_and_diverged(two_link, tmp_path):
+    class Zero:
+        acceleration = ideal_gain = disturbance_estimate = None
+        nv = 2
+
+        def reset(self, q0, v0):
+            pass
+
+        def step(self, m, r):
+            return np.zeros(2)
+
+        def commit(self, tau):
+            pass
+
+    res = simulate(Plant(two_link), Zero(), Step([0.0, 0.0]), T=1e-3, duration=1.0, v_bound=0.5)
+    assert not res.success and res.d_hat is None
+    back = Result.load(res.save(tmp_path / "r.npz"))
+    assert back.equals(res) and back.d_hat is None and back.diverged_at == res.diverged_at
+
+
+def test_equals_detects_a_change(result, tmp_path):
+    back = Result.load(result.save(tmp_path / "x.npz"))
+    back.tau_applied[3, 1] += 1e-15 * max(1.0, abs(back.tau_applied[3, 1]))
+    assert not back.equals(result)
+
+
+def test_load_refuses_other_files(tmp_path):
+    np.savez(tmp_path / "other.npz", x=np.zeros(3))
+    with pytest.raises(ConfigError, match="not a tddob Result"):
+        Result.load(tmp_path / "other.npz")
+    with pytest.raises(ConfigError, match="no such file"):
+        Result.load(tmp_path / "missing.npz")
+
+
+def test_shapes_checked():
+    z = np.zeros((3, 2))
+    with pytest.raises(ShapeError, match="tau_cmd"):
+        Result(t=np.zeros(3), q=z, theta=z, v=z, a=z, tau_cmd=np.zeros((4, 2)), tau_applied=z,
+               q_ref=z, v_ref=z, a_ref=z, friction=z, disturbance=z)
+
+
+def test_to_dataframe(result):
+    df = result.to_dataframe()
+    assert len(df) == len(result)
+    assert "theta[joint1]" in df.columns and "d_hat[joint2]" in df.columns
+    np.testing.assert_array_equal(df["tau_applied[joint2]"].to_numpy(), result.tau_applied[:, 1])
+
+
+def test_plots_written(result, tmp_path):
+    fig = result.plot(tmp_path / "tracking.png")
+    assert len(fig.axes) == 3 * result.nv
+    result.plot_friction(tmp_path / "friction.png")
+    for name in ("tracking.png", "friction.png"):
+        assert (tmp_path / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
