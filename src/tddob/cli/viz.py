@@ -83,7 +83,8 @@ def _load_result(path: Path) -> Any:
         if "t" not in z.files or "q" not in z.files:
             if first is not None:
                 raise first
-            raise ConfigError(f"target: {path} holds no 't' and 'q' arrays (keys: {sorted(z.files)})")
+            raise ConfigError(f"target: {path} holds no 't' and 'q' arrays "
+                              f"(keys: {sorted(z.files)})")
         meta: dict[str, Any] = {}
         if "metadata" in z.files:
             try:

@@ -41,7 +41,8 @@ __all__ = ["animate", "pose", "Playback", "set_camera", "fit_camera", "frame_ind
            "meshcat_server", "DEFAULT_FOV", "DEFAULT_DIRECTION"]
 
 DEFAULT_FOV = 75.0  # [deg] the vertical field of view of meshcat 0.3.2's default camera
-DEFAULT_DIRECTION = (0.47, -0.81, 0.34)  # from the target towards the camera (azimuth -60, elev 20 deg)
+# from the target towards the camera: azimuth -60 deg, elevation 20 deg
+DEFAULT_DIRECTION = (0.47, -0.81, 0.34)
 
 
 @dataclass
@@ -198,7 +199,8 @@ def fit_camera(bounds: Any, *, direction: Sequence[float] = DEFAULT_DIRECTION,
     return target + dist * d / np.linalg.norm(d), target
 
 
-def set_camera(viewer: Any, position: Sequence[float], target: Sequence[float] = (0.0, 0.0, 0.0)) -> None:
+def set_camera(viewer: Any, position: Sequence[float] | np.ndarray,
+               target: Sequence[float] | np.ndarray = (0.0, 0.0, 0.0)) -> None:
     """Point meshcat's default camera from ``position`` at ``target`` (world, [m]).
 
     Works with meshcat 0.3.2, which lacks the ``set_cam_pos``/``set_cam_target`` that
@@ -218,7 +220,10 @@ def set_camera(viewer: Any, position: Sequence[float], target: Sequence[float] =
     T = val.finite_array("target", target, (3,))
     window = viewer.window
     recorder = window if isinstance(window, Recorder) else getattr(window, "recorder", None)
-    live = window.live if isinstance(window, TeeWindow) else (None if recorder is window else window)
+    if isinstance(window, TeeWindow):
+        live = window.live
+    else:
+        live = None if recorder is window else window
     cam_path = "/Cameras/default/rotated/<object>"
     if recorder is not None:
         vis = meshcat.Visualizer(window=recorder)
@@ -242,7 +247,8 @@ def _meshcat() -> Any:
         import meshcat.animation
         import meshcat.geometry
     except ImportError:
-        raise DependencyMissingError("viz: meshcat is not installed (pip install 'tddob[viz]')") from None
+        raise DependencyMissingError(
+            "viz: meshcat is not installed (pip install 'tddob[viz]')") from None
     return meshcat
 
 
@@ -314,7 +320,8 @@ def _swept_bounds(visuals: list[Any], T: np.ndarray) -> np.ndarray:
     corners = []
     for j, obj in enumerate(visuals):
         lo, hi = obj.local_bounds()
-        c = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+        c = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])
+                      for z in (lo[2], hi[2])])
         world = np.einsum("kab,nb->kna", T[:, j, :3, :3], c) + T[:, j, None, :3, 3]
         corners.append(world.reshape(-1, 3))
     P = np.vstack(corners)

@@ -103,8 +103,8 @@ def load_visuals(robot: Robot, geom_model: pin.GeometryModel | None = None) -> l
         else:
             prim = _primitive(g)
             if prim is None:
-                warnings.warn(f"viz: visual {g.name!r} has a geometry type meshcat playback cannot draw "
-                              f"({type(g.geometry).__name__}); it is left out", stacklevel=2)
+                warnings.warn(f"viz: visual {g.name!r} has a geometry type playback cannot "
+                              f"draw ({type(g.geometry).__name__}); it is left out", stacklevel=2)
                 continue
             source, raw = prim
             scale = np.ones(3)

@@ -143,7 +143,8 @@ def viewer_js_path() -> Path:
     return Path(meshcat.__file__).resolve().parent / "viewer" / "dist" / "main.min.js"
 
 
-def static_html(commands: list[bytes], *, title: str = "tddob - meshcat", extra_js: str = "") -> str:
+def static_html(commands: list[bytes], *, title: str = "tddob - meshcat",
+                extra_js: str = "") -> str:
     """A self-contained page that replays ``commands`` in meshcat's bundled viewer."""
     js = viewer_js_path().read_text(encoding="utf-8")
     if "</script" in js.lower():  # cannot happen with meshcat 0.3.2's bundle; guard the inline

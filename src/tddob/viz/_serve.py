@@ -27,7 +27,7 @@ def _serve() -> None:  # pragma: no cover - runs in the child process
     def local_listen(self: Any, port: int, address: str = HOST, **kw: Any) -> Any:
         return listen(self, port, address=HOST, **kw)
 
-    tornado.web.Application.listen = local_listen  # type: ignore[method-assign]
+    tornado.web.Application.listen = local_listen  # type: ignore[method-assign,assignment]
     sys.argv = [sys.argv[0], "--zmq-url", f"tcp://{HOST}:{_free_port()}"]
     zmqserver.main()
 

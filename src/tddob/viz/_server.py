@@ -37,8 +37,8 @@ def _read_urls(proc: subprocess.Popen[bytes], deadline: float) -> dict[str, str]
         while len(found) < 2:
             left = deadline - time.monotonic()
             if left <= 0 or proc.poll() is not None:
-                raise SimulationError(f"viz: the meshcat server did not start (got {sorted(found)}, "
-                                      f"exit code {proc.poll()})")
+                raise SimulationError(f"viz: the meshcat server did not start (got "
+                                      f"{sorted(found)}, exit code {proc.poll()})")
             if not sel.select(timeout=min(left, 0.5)):
                 continue
             chunk = os.read(fd, 4096)
