@@ -66,7 +66,10 @@ def _analytic(e0, de0, Kp, Kd, t):
     return c1 * np.exp(np.outer(t, r1)) + (e0 - c1) * np.exp(np.outer(t, r2))
 
 
-def _run(accel, T, duration=1.0, M=MHAT, h=np.array([3.0, -2.0])):
+H = np.array([3.0, -2.0])
+
+
+def _run(accel, T, duration=1.0, M=MHAT, h=H):
     """Constant-inertia plant M q̈ + h = tau stepped exactly; step reference q_d."""
     c = TDDOB(TDDOBSpec(nv=2, Mhat=MHAT, T=T, Kp=KP, Kd=KD, accel=accel))
     q_d = np.array([1.355, 0.7854])
@@ -215,3 +218,28 @@ def test_spec_validation_and_protocol_errors():
     c.commit(np.zeros(2))
     with pytest.raises(SimulationError, match="measurement.a"):
         c.step(Measurement(0.0, meas.q, meas.v), ref)
+
+
+def test_closed_loop_on_two_link_with_friction_beats_pd():
+    # the paper's scenario (Sec. V: friction 5 sgn(q̇) + 3 q̇, M̂ of eq. 24, Kp 80, Kd 40) run
+    # by the simulator. The causal ("sensor") TD DOB needs a M̂ meeting the TDE condition
+    # (the paper's M̂ does not: it diverges), so it runs with 0.5 M̂; "ideal" with M̂ itself.
+    from tddob.controllers import build
+    from tddob.plant import Friction, Plant
+    from tddob.references import Step
+    from tddob.robot import Robot
+    from tddob.simulation import simulate
+
+    plant = Plant(Robot.from_name("two_link"), friction=Friction(Fc=5.0, Fv=3.0))
+    q_d = np.array([1.355, 0.7854])
+    final = {}
+    for key, name, Mhat, kw in [("pd", "pd", MHAT, {}), ("sensor", "tddob", 0.5 * MHAT, {}),
+                                ("ideal", "tddob", MHAT, {"accel": "ideal"})]:
+        c = build(name, nv=2, Mhat=Mhat, T=1e-3, Kp=80.0, Kd=40.0, **kw)
+        res = simulate(plant, c, Step(q_d), T=1e-3, duration=3.0, q0=np.array([0.7854, -0.7854]),
+                       v0=np.zeros(2), seed=0)
+        assert res.success, res.message
+        final[key] = np.max(np.abs(q_d - res.theta[-200:]))
+        if name == "tddob":
+            assert res.d_hat is not None and np.all(np.isfinite(res.d_hat))
+    assert final["sensor"] < 0.2 * final["pd"] and final["ideal"] < 0.2 * final["pd"]

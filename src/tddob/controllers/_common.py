@@ -25,6 +25,7 @@ from tddob.errors import ConfigError, ShapeError, SimulationError
 
 __all__ = [
     "apply_gain",
+    "gain_applier",
     "transpose_gain",
     "check_Mhat",
     "check_gains",
@@ -39,7 +40,7 @@ __all__ = [
 
 # ---------------------------------------------------------------------------- core
 def transpose_gain(G: np.ndarray) -> np.ndarray:
-    """The contiguous transpose (..., k, n_out) of G (..., n_out, k) that :func:`apply_gain` takes."""
+    """The contiguous transpose (..., k, n_out) of G (..., n_out, k), for :func:`apply_gain`."""
     return np.ascontiguousarray(np.swapaxes(G, -1, -2))
 
 
@@ -52,11 +53,18 @@ def apply_gain(z: np.ndarray, Gt: np.ndarray, out: np.ndarray) -> np.ndarray:
             one per arm.
         out: (n_out,) or (B, n_out), written in place and returned.
     """
-    if Gt.ndim == 2:
-        np.dot(z, Gt, out=out)
-    else:
-        np.matmul(z[..., None, :], Gt, out=out[..., None, :])
+    gain_applier(Gt)(z, Gt, out=out)
     return out
+
+
+def _apply_per_arm(z: np.ndarray, Gt: np.ndarray, out: np.ndarray) -> np.ndarray:
+    return np.matmul(z[..., None, :], Gt, out=out[..., None, :])[..., 0, :]
+
+
+def gain_applier(Gt: np.ndarray) -> Any:
+    """The function ``f(z, Gt, out=out)`` that :func:`apply_gain` would use for this Gt
+    (``np.dot`` for a shared gain): the hot loops call it directly, skipping the branch."""
+    return np.dot if Gt.ndim == 2 else _apply_per_arm
 
 
 def Mhat_times_diag(Mhat: np.ndarray, d: np.ndarray) -> np.ndarray:

@@ -18,7 +18,7 @@ import numpy as np
 
 from tddob import _validate as val
 from tddob.controllers import _common as cm
-from tddob.controllers.base import Measurement, ReferenceSample
+from tddob.controllers.base import AccelerationInput, Measurement, ReferenceSample
 from tddob.errors import ConfigError, ShapeError
 
 if TYPE_CHECKING:
@@ -85,7 +85,7 @@ class ComputedTorqueSpec:
 class ComputedTorque:
     """ORACLE computed torque. Given the Robot; see the module docstring."""
 
-    acceleration = None
+    acceleration: AccelerationInput = None
     ideal_gain = None
     disturbance_estimate = None
     name = "ct"

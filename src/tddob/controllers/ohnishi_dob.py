@@ -33,7 +33,7 @@ import numpy as np
 
 from tddob import _validate as val
 from tddob.controllers import _common as cm
-from tddob.controllers.base import Measurement, ReferenceSample
+from tddob.controllers.base import AccelerationInput, Measurement, ReferenceSample
 
 __all__ = ["OhnishiDOBSpec", "OhnishiDOB", "dob_update", "dob_gain", "SLOTS"]
 
@@ -112,7 +112,7 @@ class OhnishiDOBSpec:
 class OhnishiDOB:
     """Ohnishi DOB with a first-order Q-filter. See :class:`~tddob.controllers.base.Controller`."""
 
-    acceleration = None
+    acceleration: AccelerationInput = None
     ideal_gain = None
     name = "dob"
 
@@ -121,6 +121,7 @@ class OhnishiDOB:
         self.nv = spec.nv
         self._Gt = cm.transpose_gain(dob_gain(spec.Mhat, spec.Kp, spec.Kd, spec.g, spec.T))
         self._B = cm.batch_of(spec.Mhat)
+        self._apply = cm.gain_applier(self._Gt)
         self._sat = cm.Saturation(spec.tau_limit) if spec.tau_limit is not None else None
         self._phase = 0
 
@@ -154,7 +155,7 @@ class OhnishiDOB:
         np.concatenate((r.q, r.v, r.a, m.q, m.v, self._v_hist[1 - par], self._dhat,
                         self._tau_prev), axis=-1, out=z)
         self._par = 1 - par
-        cm.apply_gain(z, self._Gt, self._w)
+        self._apply(z, self._Gt, out=self._w)
         if self._sat is not None:
             self._sat(self._tau)
         self._phase = 2

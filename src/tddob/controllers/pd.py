@@ -19,7 +19,7 @@ import numpy as np
 
 from tddob import _validate as val
 from tddob.controllers import _common as cm
-from tddob.controllers.base import Measurement, ReferenceSample
+from tddob.controllers.base import AccelerationInput, Measurement, ReferenceSample
 from tddob.errors import ConfigError
 
 __all__ = ["PDSpec", "PD", "pd_torque", "pd_gain"]
@@ -100,7 +100,7 @@ class PDSpec:
 class PD:
     """PD through M̂ (eq. 4-5). See :class:`~tddob.controllers.base.Controller`."""
 
-    acceleration = None
+    acceleration: AccelerationInput = None
     ideal_gain = None
     disturbance_estimate = None
     name = "pd"
@@ -110,6 +110,7 @@ class PD:
         self.nv = spec.nv
         self._Gt = cm.transpose_gain(pd_gain(spec.Mhat, spec.Kp, spec.Kd, spec.feedforward))
         self._B = cm.batch_of(spec.Mhat)
+        self._apply = cm.gain_applier(self._Gt)
         self._sat = cm.Saturation(spec.tau_limit) if spec.tau_limit is not None else None
         self._ready = False
 
@@ -129,7 +130,7 @@ class PD:
             np.concatenate((r.q, r.v, m.q, m.v, r.a), axis=-1, out=self._z)
         else:
             np.concatenate((r.q, r.v, m.q, m.v), axis=-1, out=self._z)
-        cm.apply_gain(self._z, self._Gt, self._tau)
+        self._apply(self._z, self._Gt, out=self._tau)
         if self._sat is not None:
             self._sat(self._tau)
         return self._tau

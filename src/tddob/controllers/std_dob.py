@@ -37,7 +37,7 @@ import numpy as np
 
 from tddob import _validate as val
 from tddob.controllers import _common as cm
-from tddob.controllers.base import Measurement, ReferenceSample
+from tddob.controllers.base import AccelerationInput, Measurement, ReferenceSample
 
 __all__ = ["STDDOBSpec", "STDDOB", "std_dob_torque", "std_dob_gain", "K_SIDES", "SLOTS"]
 
@@ -139,7 +139,7 @@ class STDDOBSpec:
 class STDDOB:
     """STD DOB, schemes 2-3 (eq. 17-18). See :class:`~tddob.controllers.base.Controller`."""
 
-    acceleration = None
+    acceleration: AccelerationInput = None
     ideal_gain = None
     name = "stddob"
 
@@ -149,6 +149,7 @@ class STDDOB:
         self._Gt = cm.transpose_gain(
             std_dob_gain(spec.Mhat, spec.Kp, spec.Kd, spec.K, spec.D, spec.K_side))
         self._B = cm.batch_of(spec.Mhat)
+        self._apply = cm.gain_applier(self._Gt)
         self._damped = bool(np.any(spec.D > 0))
         self._D = np.array(spec.D)
         self._sat = cm.Saturation(spec.tau_limit) if spec.tau_limit is not None else None
@@ -183,7 +184,7 @@ class STDDOB:
             raise cm.not_ready(self._phase, self.name)
         r, m = reference, measurement
         np.concatenate((r.q, r.v, m.q, m.v, self._s_prev), axis=-1, out=self._z)
-        cm.apply_gain(self._z, self._gain(m), self._tau)
+        self._apply(self._z, self._gain(m), out=self._tau)
         if self._sat is not None:
             self._sat(self._tau)
         self._phase = 2

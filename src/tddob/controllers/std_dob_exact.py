@@ -88,6 +88,7 @@ class STDDOBExact(STDDOB):
         self.nv = spec.nv
         self.robot = robot
         self._B = None
+        self._apply = cm.apply_gain  # M(q) changes every step: (B, k, nv) for a batch
         self._damped = bool(np.any(spec.D > 0))
         self._D = np.array(spec.D)
         self._sat = cm.Saturation(spec.tau_limit) if spec.tau_limit is not None else None

@@ -199,6 +199,7 @@ class TDDOB:
         self._Gt = cm.transpose_gain(
             td_dob_gain(spec.Mhat, spec.Kp, spec.Kd, spec.T, spec.accel, spec.estimator, alpha))
         self._B = cm.batch_of(spec.Mhat)
+        self._apply = cm.gain_applier(self._Gt)
         self._sat = cm.Saturation(spec.tau_limit) if spec.tau_limit is not None else None
         self._phase = 0  # 0: not reset, 1: ready for step, 2: waiting for commit
 
@@ -245,6 +246,7 @@ class TDDOB:
                 view(z, "v")[...] = v0
                 if self._mode == "position":
                     view(z, "q_prev")[...] = q0 - 2.0 * T * v0
+            self._hist: list[tuple[np.ndarray, ...]]
             if self._mode == "velocity":
                 self._hist = [(view(z, "v"),) for z in self._zs]
             else:
@@ -275,7 +277,7 @@ class TDDOB:
                 np.concatenate((r.q, r.v, r.a, m.q, m.v, old[0], old[1], self._a_est,
                                 self._tau_prev), axis=-1, out=z)
             self._par = 1 - par
-        cm.apply_gain(z, self._Gt, self._w)
+        self._apply(z, self._Gt, out=self._w)
         if self._sat is not None:
             self._sat(self._tau)
         self._phase = 2
