@@ -332,3 +332,18 @@ def test_cli_simulate_writes_outputs(tmp_path):
     res = Result.load(out / "result.npz")
     assert res.metadata["controller"]["name"] == "pd" and len(res) == 101
     assert main(["simulate", "two_link", "--controller", "nope", "--out", str(out)]) == 2
+
+
+def test_progress_bar_runs(two_link, capsys):
+    res = simulate(Plant(two_link), Zero(2), Step(PAPER_QD), T=1e-3, duration=0.05,
+                   q0=PAPER_Q0, v0=[0, 0], progress=True)
+    assert res.success and "simulate two_link" in capsys.readouterr().err
+
+
+def test_bad_controller_output_is_refused(two_link):
+    from tddob.errors import SimulationError
+
+    bad = Zero(2)
+    bad.out = np.zeros(3)
+    with pytest.raises(SimulationError, match="shape"):
+        simulate(Plant(two_link), bad, Step(PAPER_QD), T=1e-3, duration=0.01)

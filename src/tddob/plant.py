@@ -21,11 +21,14 @@ from the nominal arm, the plant carries the variant.
 Friction and chattering. With the hard sign (``smooth_velocity=None``) f(0) = 0, and
 for v != 0 the Coulomb term is ±Fc. An explicit integrator does not stop a joint at
 v = 0: where |tau - h| < Fc the velocity flips sign every sub-step, f alternates
-between ±Fc and the joint "chatters" about rest with a velocity amplitude of about
-Fc h / M_ii (h = T / substeps). More ``substeps`` shrink that amplitude proportionally
-but never remove it; ``smooth_velocity`` = v_s replaces sgn(v) by tanh(v / v_s), which
-removes the chattering when v_s is larger than about Fc h / M_ii, at the price of a
-friction that is proportional (slope Fc / v_s) rather than sticking near rest.
+between ±Fc and the joint "chatters" about rest with a velocity amplitude of the order
+of h (M^-1 Fc)_i (h = T / substeps; measured on the two-link arm without gravity at
+T = 1 ms: 0.014 and 0.024 rad/s, against h Fc (M^-1)_ii = 0.006 and 0.031). More
+``substeps`` shrink that amplitude about proportionally (10 sub-steps: 4e-4 and
+2.4e-3 rad/s) but never remove it; ``smooth_velocity`` = v_s replaces sgn(v) by
+tanh(v / v_s), which removes the chattering once v_s is well above that amplitude
+(v_s = 0.05 rad/s: |v| ~ 1e-6 rad/s), at the price of a friction that is viscous-like
+(slope Fc / v_s) rather than sticking near rest.
 The friction logged by the simulator is the value at each sampling instant, so on a
 chattering joint the logged friction jumps between about ±Fc (the paper's Fig. 6 shows
 the same ±5 N m switching at rest).

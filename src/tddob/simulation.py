@@ -8,7 +8,13 @@ Timing, per sampling instant t_k = k T (k = 0 .. N, N = floor(duration / T)):
    acceleration at t_k caused by the torque held over the previous period
    (a_k^- = ABA(q_k, v_k, tau_{k-1} - f(v_k) + d(t_k)), tau_{-1} = 0), plus its noise;
 3. ``tau_cmd = controller.step(meas, ref)``; for ``acceleration == "ideal"`` the
-   algebraic loop is closed here (see :func:`solve_ideal_loop`);
+   controller returns tau0 (and reads no acceleration: ``meas.a`` is None) and the
+   algebraic loop tau = tau0 - G a is closed here with the plant's own M(q_k),
+   h(q_k, v_k), f(v_k) and d(t_k) (see :func:`solve_ideal_loop`); tau_cmd is then that
+   solution. When the torque limits clip it, the clipped torque no longer satisfies
+   tau = tau0 - G a with the plant's a: the loop is then only approximately closed. This
+   is logged (a warning at the first such instant), counted in
+   ``metadata["ideal_loop_saturated_steps"]`` and named in ``Result.message``;
 4. ``tau_applied = clip(tau_cmd, -tau_limit, tau_limit)``; ``controller.commit(tau_applied)``;
 5. tau_applied is held (zero-order hold) over [t_k, t_k+1) while the plant advances by
    ``substeps`` steps of h = T / substeps with Pinocchio's ABA (``pin.aba`` directly):
@@ -223,9 +229,11 @@ def simulate(plant: Plant, controller: Controller, reference: Reference, *, T: f
     controller.reset(theta0.copy(), v_init.copy())
     if sensors is not None:
         sensors.reset(theta, v, meas_q, meas_v)
-    # fast divergence test: |x|^2 < min(bound)^2 on x = (q, v) implies both bounds hold
-    # (and is False for NaN / inf); only when it fails is the exact test run
-    fast2 = min(q_bound, v_bound) ** 2 if vector_space else v_bound ** 2
+    # fast divergence test on the packed state x = (q, v): |x|^2 < min(q_bound, v_bound)^2
+    # implies every bound holds (continuous joints store cos, sin in q, whose theta is
+    # within +-pi anyway); it is False for NaN / inf. Only when it fails is the exact
+    # test run.
+    fast2 = min(q_bound, v_bound) ** 2
     saturated_ideal = 0
     row = 0
     next_log = 0
@@ -276,6 +284,8 @@ def simulate(plant: Plant, controller: Controller, reference: Reference, *, T: f
                 sensors.read_acceleration(a_minus, meas_a)
         # -------------------------------------------------------- 3-4. control
         tau_cmd = step(meas, ref)
+        if k == 0:
+            _check_torque(tau_cmd, nv, controller)
         if G is not None:
             M = pin.crba(model, data, q)
             M = np.triu(M) + np.triu(M, 1).T
@@ -397,6 +407,15 @@ def _layout(nq: int, nv: int) -> list[slice]:
         out.append(slice(start, start + nv))
         start += nv
     return out
+
+
+def _check_torque(tau: Any, nv: int, controller: Any) -> None:
+    """The first torque a controller returns must be a finite (nv,) array."""
+    arr = np.asarray(tau)
+    if arr.shape != (nv,) or not np.all(np.isfinite(arr)):
+        raise SimulationError(f"controller: {type(controller).__name__}.step returned shape "
+                              f"{arr.shape} (finite: {bool(np.all(np.isfinite(arr)))}); "
+                              f"expected a finite ({nv},) torque")
 
 
 def _divergence(theta: np.ndarray, v: np.ndarray, q: np.ndarray, q_bound: float,
