@@ -89,13 +89,14 @@ def simulate_linear(controller: Any, plant: LinearPlant, *, T: float, steps: int
                      e=r - yl)
 
 
-def measure_growth(t: Any, e: Any, *, fit_from: float = 0.4) -> float:
+def measure_growth(t: Any, e: Any, *, fit_from: float = 0.6) -> float:
     """Growth rate [1/s] of the envelope of an error signal (independent of any model).
 
     The envelope is max_j |e_j| maximised over windows of about 1.5 oscillation periods
     (estimated from the sign changes of the largest joint's error over the fit range,
-    at least 2 samples); ln(envelope) is fitted by least squares over the windows that
-    start after ``fit_from`` of the run.
+    at least 2 samples; an eighth of the range when that leaves fewer than 6 windows);
+    ln(envelope) is fitted by least squares over the windows that start after
+    ``fit_from`` of the run.
     """
     t = np.asarray(t, dtype=float)
     e = np.asarray(e, dtype=float).reshape(len(t), -1)
@@ -109,6 +110,8 @@ def measure_growth(t: Any, e: Any, *, fit_from: float = 0.4) -> float:
     changes = int(np.count_nonzero(s[1:] * s[:-1] < 0))
     period = 2.0 * len(seg) / changes if changes > 0 else 2.0
     W = max(2, int(math.ceil(1.5 * period)))
+    if len(seg) // W < 6:  # few sign changes (a non-oscillating or just-emerging mode)
+        W = max(2, len(seg) // 8)
     env = np.max(np.abs(seg), axis=1)
     nw = len(env) // W
     if nw < 3:

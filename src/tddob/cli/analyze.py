@@ -123,12 +123,12 @@ def run(args: argparse.Namespace) -> int:
             print(f"{'T [ms]':>7} {'figure':<34} {'controller':<17} {'where':<9} "
                   f"{'q':<17} {'rho':>9} {'growth[1/s]':>12} {'f[Hz]':>7}  verdict")
             for r in rows:
-                q = "[" + ", ".join(f"{x:.3f}" for x in r["q"]) + "]"
+                qs = "[" + ", ".join(f"{x:.3f}" for x in r["q"]) + "]"
                 verdict = ("stable" if r["stable"] else "UNSTABLE") + (
                     f", x2 in {math.log(2) / r['growth']:.3g} s" if r["growth"] > 0 else
                     f", 1/e in {1 / -r['growth']:.3g} s")
                 print(f"{r['T'] * 1e3:7.2f} {r['figure']:<34} {r['controller']:<17} "
-                      f"{r['where']:<9} {q:<17} {r['rho']:9.6f} {r['growth']:12.4g} "
+                      f"{r['where']:<9} {qs:<17} {r['rho']:9.6f} {r['growth']:12.4g} "
                       f"{r['freq']:7.1f}  {verdict}")
         if args.controller is None:
             return _finish(report, out_dir, args)
