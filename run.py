@@ -61,8 +61,7 @@ def main(argv: list[str]) -> int:
     cmd, rest = argv[0], argv[1:]
     if cmd == "reproduce":
         ensure_venv("dev")
-        # until `tddob reproduce` lands, the main job inspects the paper's arm
-        return _run([str(BIN / "tddob"), "inspect", "two_link", *rest])
+        return _run([str(BIN / "tddob"), "reproduce", *rest])
     if cmd == "test":
         ensure_venv("dev")
         lint = [p for p in ("src", "tests", "benchmarks", "run.py") if (ROOT / p).exists()]

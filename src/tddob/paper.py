@@ -1,0 +1,184 @@
+"""The paper's simulation section (Section V) as runnable scenarios.
+
+Scenario, exactly as the paper states it: the two-link arm (``two_link``) with gravity;
+plant friction eq. (22), f = 5 sgn(q̇) + 3 q̇, on both joints; M̂ the constant part of
+M(q), eq. (24) = [[2.4, 0.8], [0.8, 0.8]]; q(0) = [0.7854, -0.7854], a step to
+q_d = [1.355, 0.7854]; Kp = diag(80, 80), Kd = diag(40, 40).
+
+What the paper does not state, and what tddob chooses (all overridable):
+
+* T, the sampling time: 1 ms by default; the report also gives the verdicts at 0.1 and
+  5 ms.
+* The plant's integration step: h = T / substeps with substeps = ceil(T / 0.1 ms), so the
+  plant is always integrated at <= 0.1 ms whatever T is (semi-implicit Euler).
+* The acceleration of TD DOB (eq. 14 prints q̇, eq. 16 shows q̈ is meant): three
+  readings are run and named: ``ideal`` (the acceleration tau(t) itself produces: the
+  paper's continuous-time derivation; an idealisation), ``sensor`` (the accelerometer
+  at t_k, caused by tau(t - T): what a digital controller has), and ``sensor`` with a
+  TDE-safe M̂ (``tddob.inertia.tde_safe``), the toolkit's fix.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from tddob import _validate as val
+
+if TYPE_CHECKING:
+    from tddob.result import Result
+    from tddob.robot import Robot
+
+__all__ = ["Q0", "Q_GOAL", "KP", "KD", "FC", "FV", "HORIZON", "LONG_HORIZON", "PaperRun",
+           "RUNS", "run_keys", "default_substeps", "paper_robot", "paper_mhat", "build_run",
+           "run_paper", "steps"]
+
+Q0 = (0.7854, -0.7854)
+Q_GOAL = (1.355, 0.7854)
+KP = 80.0
+KD = 40.0
+FC = 5.0  # eq. (22)
+FV = 3.0
+HORIZON = 5.0  # the paper's figures
+LONG_HORIZON = 20.0  # what happens after the paper's window
+MAX_PLANT_STEP = 1e-4
+
+
+@dataclass(frozen=True)
+class PaperRun:
+    """One run of the reproduction.
+
+    Attributes:
+        key: short id (file names, tables).
+        label: legend text.
+        figure: the paper's figure it reproduces.
+        controller: registry name in ``tddob.controllers``.
+        params: the controller's extra parameters.
+        mhat: "eq24" (constant_part), "tde_safe" (alpha * eq. 24 from tde_safe).
+        idealisation: True where the run assumes what a sampled controller cannot have.
+    """
+
+    key: str
+    label: str
+    figure: str
+    controller: str
+    params: dict[str, Any] = field(default_factory=dict)
+    mhat: str = "eq24"
+    idealisation: bool = False
+
+
+RUNS: tuple[PaperRun, ...] = (
+    PaperRun("pd", "PD, eq. (4)-(5)", "Fig. 7", "pd"),
+    PaperRun("tddob_ideal", "TD DOB, ideal q̈ (idealisation)", "Fig. 8", "tddob",
+             {"accel": "ideal"}, idealisation=True),
+    PaperRun("tddob_sensor", "TD DOB, sensor q̈, M̂ eq. (24)", "Fig. 8", "tddob",
+             {"accel": "sensor"}),
+    PaperRun("tddob_safe", "TD DOB, sensor q̈, TDE-safe M̂", "Fig. 8", "tddob",
+             {"accel": "sensor"}, mhat="tde_safe"),
+    PaperRun("stddob_exact", "STD DOB, exact M(q)", "Fig. 9", "stddob_exact", {"K": 1.0}),
+    PaperRun("stddob_k1", "STD DOB, k = 1", "Fig. 10", "stddob", {"K": 1.0}),
+    PaperRun("stddob_k2", "STD DOB, k = 2", "Fig. 11", "stddob", {"K": 2.0}),
+    PaperRun("stddob_k3", "STD DOB, k = 3", "Sec. V (k = 3)", "stddob", {"K": 3.0}),
+)
+
+
+def run_keys() -> list[str]:
+    return [r.key for r in RUNS]
+
+
+def steps() -> np.ndarray:
+    """|q_d - q(0)| per joint [rad]: the size of the move."""
+    return np.abs(np.subtract(Q_GOAL, Q0))
+
+
+def default_substeps(T: float) -> int:
+    """Plant steps per period so that h = T / substeps <= 0.1 ms."""
+    return max(1, math.ceil(T / MAX_PLANT_STEP - 1e-9))
+
+
+def paper_robot() -> Robot:
+    from tddob.robot import Robot
+
+    return Robot.from_name("two_link")
+
+
+def paper_mhat(robot: Robot, which: str = "eq24") -> np.ndarray:
+    """M̂ of a run: eq. (24) (``constant_part``) or its TDE-safe scaling."""
+    from tddob import inertia
+
+    M = inertia.constant_part(robot)
+    if which == "eq24":
+        return M
+    if which == "tde_safe":
+        return inertia.tde_safe(robot, M) * M
+    raise val.ConfigError(f"mhat: expected eq24 or tde_safe, got {which!r}")
+
+
+def build_run(run: PaperRun, robot: Robot, T: float, **overrides: Any) -> Any:
+    """The controller of ``run`` (parameters overridable, e.g. ``D=10``)."""
+    from tddob.controllers import CONTROLLERS, build
+
+    params = dict(run.params, **overrides)
+    info = CONTROLLERS[run.controller]
+    return build(run.controller, nv=robot.nv, Mhat=paper_mhat(robot, run.mhat), T=T,
+                 Kp=KP, Kd=KD, robot=robot if info.needs_robot else None, **params)
+
+
+def run_paper(T: float = 1e-3, duration: float = LONG_HORIZON, *, keys: list[str] | None = None,
+              substeps: int | None = None, progress: bool = False, log_every: int = 1,
+              overrides: dict[str, dict[str, Any]] | None = None) -> dict[str, Result]:
+    """Run the paper's scenario for each run in ``keys`` (default all): key -> Result.
+
+    The first 5 s of a 20 s run are the paper's window (the dynamics do not depend on the
+    horizon), so one run of ``duration`` serves both.
+    """
+    from tddob.plant import Friction, Plant
+    from tddob.references import Step
+    from tddob.simulation import simulate
+
+    T = val.positive_scalar("T", T)
+    duration = val.positive_scalar("duration", duration)
+    wanted = run_keys() if keys is None else list(keys)
+    unknown = [k for k in wanted if k not in run_keys()]
+    if unknown:
+        from tddob.errors import UnknownNameError, closest_first
+
+        raise UnknownNameError(f"runs: unknown run {unknown[0]!r}; runs (closest first): "
+                               f"{', '.join(closest_first(unknown[0], run_keys()))}")
+    n_sub = default_substeps(T) if substeps is None else val.positive_int("substeps", substeps)
+    robot = paper_robot()
+    plant = Plant(robot, friction=Friction(Fc=FC, Fv=FV))
+    reference = Step(list(Q_GOAL))
+    out: dict[str, Result] = {}
+    bar = _bar(len(wanted), progress, f"paper T={T * 1e3:g} ms")
+    for run in RUNS:
+        if run.key not in wanted:
+            continue
+        controller = build_run(run, robot, T, **(overrides or {}).get(run.key, {}))
+        res = simulate(plant, controller, reference, T=T, duration=duration, q0=np.array(Q0),
+                       substeps=n_sub, log_every=log_every, seed=0)
+        res.metadata["paper_run"] = {"key": run.key, "label": run.label, "figure": run.figure,
+                                     "mhat": run.mhat, "idealisation": run.idealisation}
+        out[run.key] = res
+        bar.update(1)
+    bar.close()
+    return out
+
+
+class _NoBar:
+    def update(self, n: int) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
+def _bar(total: int, enabled: bool, desc: str) -> Any:
+    if not enabled:
+        return _NoBar()
+    from tqdm.auto import tqdm
+
+    return tqdm(total=total, desc=desc, unit="run", leave=False)

@@ -1,0 +1,532 @@
+"""The paper reproduction's report: metrics, claim verdicts, figures, REPORT.md.
+
+Nothing here is written by hand: every verdict is computed from the runs by the
+criteria below (each criterion is stated in the report next to its numbers), and the
+"mechanism" of each claim comes from ``tddob.analysis`` (the exact discrete closed loop)
+and ``tddob.inertia.tde_condition``.
+
+Verdicts: ``reproduced``; ``not reproduced``; ``reproduced only under the idealisation``
+(holds for the ``ideal`` acceleration reading, which a sampled controller cannot have,
+and fails for the causal one); ``reproduced only within the paper's time window`` (holds
+over the paper's 5 s, fails over 20 s).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from tddob import paper
+
+__all__ = ["REPRODUCED", "NOT_REPRODUCED", "IDEAL_ONLY", "WINDOW_ONLY", "VERDICTS",
+           "window", "run_metrics", "evaluate_claims", "verdict_of", "write_outputs",
+           "SS_BAND", "ZERO_BAND", "OSC_OVERSHOOT"]
+
+REPRODUCED = "reproduced"
+NOT_REPRODUCED = "not reproduced"
+IDEAL_ONLY = "reproduced only under the idealisation"
+WINDOW_ONLY = "reproduced only within the paper's time window"
+VERDICTS = (REPRODUCED, NOT_REPRODUCED, IDEAL_ONLY, WINDOW_ONLY)
+
+#: a "clear" or "compensated" error is judged against 2 % of the move (the settling band)
+SS_BAND = 0.02
+#: "zero" steady-state error: within 0.5 % of the move
+ZERO_BAND = 0.005
+#: an oscillating transient: overshoot above 5 % of the move on some joint
+OSC_OVERSHOOT = 5.0
+
+
+# ------------------------------------------------------------------------------ metrics
+def window(result: Any, t_end: float) -> Any:
+    """The part of a Result with t <= t_end (a new Result)."""
+    keep = result.t <= t_end + 1e-12
+    fields = {}
+    for f in dataclasses.fields(result):
+        v = getattr(result, f.name)
+        if isinstance(v, np.ndarray) and v.ndim >= 1 and v.shape[0] == result.t.shape[0]:
+            fields[f.name] = v[keep]
+    return dataclasses.replace(result, **fields)
+
+
+def _abs_e_at(result: Any, t: float) -> np.ndarray:
+    """|e| at the last logged instant <= t, per joint; NaN if the run ended before t."""
+    if result.t.size == 0 or result.t[-1] < t - 1e-9:
+        return np.full(result.nv, math.nan)
+    k = int(np.searchsorted(result.t, t + 1e-12, side="right")) - 1
+    return np.abs(result.error[k])
+
+
+def _max_abs_e_between(result: Any, t0: float, t1: float) -> np.ndarray:
+    if result.t.size == 0 or result.t[-1] < t1 - 1e-9:
+        return np.full(result.nv, math.inf)  # diverged before t1: no bound holds
+    m = (result.t >= t0 - 1e-12) & (result.t <= t1 + 1e-12)
+    return np.max(np.abs(result.error[m]), axis=0)
+
+
+def run_metrics(result: Any, horizon: float) -> list[dict[str, Any]]:
+    """Per joint, over [0, horizon]: the reproduction's metrics (see REPORT.md)."""
+    from tddob.metrics import joint_metrics
+
+    w = window(result, horizon)
+    diverged = result.diverged_at is not None and result.diverged_at <= horizon + 1e-12
+    base = joint_metrics(w, ss_window=0.5) if w.t.size else [{} for _ in range(result.nv)]
+    rows = []
+    e15, e2, e5, eh = (_abs_e_at(w, t) for t in (1.5, 2.0, 5.0, horizon))
+    after1 = _max_abs_e_between(w, 1.0, horizon)
+    after15 = _max_abs_e_between(w, 1.5, horizon)
+    after2 = _max_abs_e_between(w, 2.0, horizon)
+    tail = _max_abs_e_between(w, horizon - 5.0, horizon)
+    for j in range(result.nv):
+        b = base[j]
+        rows.append({
+            "joint": j + 1,
+            "rms": b.get("rms_error", math.nan),
+            "max_e_after_1s": float(after1[j]),
+            "max_e_after_1.5s": float(after15[j]),
+            "max_e_after_2s": float(after2[j]),
+            "max_e_last_5s": float(tail[j]),
+            "e_at_1.5s": float(e15[j]), "e_at_2s": float(e2[j]), "e_at_5s": float(e5[j]),
+            "e_at_end": float(eh[j]),
+            "ss_error": abs(b.get("ss_error", math.nan)),
+            "settling_time": b.get("settling_time", math.nan),
+            "overshoot_pct": b.get("overshoot_pct", math.nan),
+            "peak_torque": b.get("peak_torque", math.nan),
+            "diverged": bool(diverged),
+            "diverged_at": result.diverged_at if diverged else None,
+        })
+    return rows
+
+
+# ------------------------------------------------------------------------------- claims
+def verdict_of(window_ok: bool, long_ok: bool, *, ideal_ok: bool | None = None) -> str:
+    """The verdict from "holds over 5 s", "holds over 20 s" and (TD DOB) the ideal reading."""
+    if window_ok and long_ok:
+        return REPRODUCED
+    if window_ok:
+        return WINDOW_ONLY
+    if ideal_ok:
+        return IDEAL_ONLY
+    return NOT_REPRODUCED
+
+
+def _col(rows: Sequence[Mapping[str, Any]], key: str) -> np.ndarray:
+    return np.array([r[key] for r in rows], dtype=float)
+
+
+def _any_div(rows: Sequence[Mapping[str, Any]]) -> bool:
+    return any(r["diverged"] for r in rows)
+
+
+def _r(x: Any) -> Any:
+    if isinstance(x, np.ndarray):
+        return [_r(v) for v in x.tolist()]
+    if isinstance(x, float):
+        return float(f"{x:.6g}") if math.isfinite(x) else None
+    return x
+
+
+def evaluate_claims(m5: Mapping[str, Sequence[Mapping[str, Any]]],
+                    m20: Mapping[str, Sequence[Mapping[str, Any]]], *,
+                    step: Sequence[float] | None = None,
+                    gain_ratio: float | None = None,
+                    accumulator_residual: float | None = None,
+                    mechanisms: Mapping[str, str] | None = None) -> list[dict[str, Any]]:
+    """The claims C1-C6 with verdicts, from per-run metrics over 5 s (m5) and 20 s (m20).
+
+    Args:
+        m5, m20: run key -> per-joint rows of :func:`run_metrics`.
+        step: the move per joint [rad] (default the paper's).
+        gain_ratio: STD DOB's effective proportional gain over PD's (C6).
+        accumulator_residual: max |tau_k - tau_{k-1} - K M̂ Ū_s,k| / max |tau| on the
+            k = 1 run (C6: the law really is an accumulator).
+        mechanisms: claim id -> text from the analysis (added to each claim).
+    """
+    s = np.asarray(paper.steps() if step is None else step, dtype=float)
+    mech = dict(mechanisms or {})
+    claims: list[dict[str, Any]] = []
+
+    def add(cid: str, text: str, figure: str, criterion: str, numbers: dict[str, Any],
+            verdict: str) -> None:
+        claims.append({"id": cid, "claim": text, "figure": figure, "criterion": criterion,
+                       "numbers": {k: _r(v) for k, v in numbers.items()}, "verdict": verdict,
+                       "mechanism": mech.get(cid, "")})
+
+    # C1: PD leaves clear errors in both joints
+    def c1(m: Mapping[str, Any]) -> tuple[bool, np.ndarray]:
+        e = _col(m["pd"], "e_at_end")
+        return bool(not _any_div(m["pd"]) and np.all(e > SS_BAND * s)), e
+
+    ok5, e5 = c1(m5)
+    ok20, e20 = c1(m20)
+    add("C1", "PD leaves clear tracking errors in both joints", "Fig. 7",
+        f"|e| at the end of the window > {SS_BAND:.0%} of the move on both joints "
+        f"(move = {np.round(s, 4).tolist()} rad), no divergence",
+        {"e_at_5s": e5, "e_at_20s": e20, "threshold": SS_BAND * s}, verdict_of(ok5, ok20))
+
+    # C2: TD DOB compensates modelling error and friction
+    def c2(m: Mapping[str, Any], key: str) -> bool:
+        rows = m[key]
+        e = _col(rows, "e_at_end")
+        return bool(not _any_div(rows) and np.all(e <= SS_BAND * s)
+                    and np.all(_col(rows, "rms") < _col(m["pd"], "rms"))
+                    and np.all(e < 0.1 * _col(m["pd"], "e_at_end")))
+
+    s5, s20 = c2(m5, "tddob_sensor"), c2(m20, "tddob_sensor")
+    i5, i20 = c2(m5, "tddob_ideal"), c2(m20, "tddob_ideal")
+    f5, f20 = c2(m5, "tddob_safe"), c2(m20, "tddob_safe")
+    add("C2", "TD DOB compensates the errors from modelling error and friction", "Fig. 8",
+        f"no divergence, |e| at the end <= {SS_BAND:.0%} of the move and < 10 % of PD's, "
+        "RMS below PD's, both joints; judged on the causal `sensor` reading with eq. (24)'s "
+        "M̂ (the paper's M̂), the `ideal` reading deciding 'only under the idealisation'",
+        {"sensor_eq24_holds_5s": s5, "sensor_eq24_holds_20s": s20,
+         "ideal_holds_5s": i5, "ideal_holds_20s": i20,
+         "sensor_tde_safe_holds_5s": f5, "sensor_tde_safe_holds_20s": f20,
+         "sensor_eq24_diverged_at": m20["tddob_sensor"][0]["diverged_at"],
+         "e_at_5s_ideal": _col(m5["tddob_ideal"], "e_at_end"),
+         "e_at_5s_tde_safe": _col(m5["tddob_safe"], "e_at_end"),
+         "e_at_5s_pd": _col(m5["pd"], "e_at_end")},
+        verdict_of(s5, s20, ideal_ok=i5 and i20))
+
+    # C3: STD DOB with the exact inertia oscillates in the transient, follows after 2 s
+    def c3(m: Mapping[str, Any]) -> tuple[bool, bool, bool]:
+        rows = m["stddob_exact"]
+        osc = bool(np.any(_col(rows, "overshoot_pct") > OSC_OVERSHOOT))
+        follows = bool(not _any_div(rows) and np.all(_col(rows, "max_e_after_2s") <= SS_BAND * s))
+        tail = bool(not _any_div(rows) and np.all(_col(rows, "max_e_last_5s") <= SS_BAND * s))
+        return osc, follows, tail
+
+    osc5, fol5, _ = c3(m5)
+    _, fol20, tail20 = c3(m20)
+    add("C3", "STD DOB with the exact inertia oscillates in the transient and follows the "
+        "desired position after 2 s", "Fig. 9",
+        f"overshoot > {OSC_OVERSHOOT:g} % of the move on some joint, and max |e| after 2 s "
+        f"<= {SS_BAND:.0%} of the move on both joints; over 20 s also in the last 5 s",
+        {"overshoot_pct": _col(m5["stddob_exact"], "overshoot_pct"),
+         "max_e_after_2s_5s_window": _col(m5["stddob_exact"], "max_e_after_2s"),
+         "max_e_last_5s_of_20s": _col(m20["stddob_exact"], "max_e_last_5s"),
+         "diverged_at": m20["stddob_exact"][0]["diverged_at"]},
+        verdict_of(osc5 and fol5, fol20 and tail20))
+
+    # C4: constant M̂ (k = 1) reduces the deviated error compared with the exact inertia
+    def c4(m: Mapping[str, Any]) -> bool:
+        return bool(not _any_div(m["stddob_k1"]) and
+                    np.all(_col(m["stddob_k1"], "rms") < _col(m["stddob_exact"], "rms")))
+
+    add("C4", "STD DOB with the constant M̂ reduces the deviated error compared with the "
+        "exact inertia", "Fig. 10",
+        "RMS error of k = 1 with eq. (24)'s M̂ below that with M(q), both joints, no divergence",
+        {"rms_k1_5s": _col(m5["stddob_k1"], "rms"),
+         "rms_exact_5s": _col(m5["stddob_exact"], "rms"),
+         "rms_k1_20s": _col(m20["stddob_k1"], "rms"),
+         "rms_exact_20s": _col(m20["stddob_exact"], "rms")},
+        verdict_of(c4(m5), c4(m20)))
+
+    # C5: k = 2 reduces the oscillation, zero steady-state error after 1.5 s; k = 3 better
+    def c5(m: Mapping[str, Any], long: bool) -> bool:
+        k1, k2, k3 = m["stddob_k1"], m["stddob_k2"], m["stddob_k3"]
+        if _any_div(k2) or _any_div(k3):
+            return False
+        less_osc = float(np.max(_col(k2, "overshoot_pct"))) < float(
+            np.max(_col(k1, "overshoot_pct")))
+        key = "max_e_last_5s" if long else "max_e_after_1.5s"
+        zero = bool(np.all(_col(k2, key) <= ZERO_BAND * s))
+        better = bool(np.all(_col(k3, "rms") <= _col(k2, "rms")) and
+                      np.all(_col(k3, key) <= _col(k2, key)))
+        return less_osc and zero and better
+
+    add("C5", "k = 2 reduces the oscillation and reaches zero steady-state error after 1.5 s; "
+        "k = 3 is better still", "Fig. 11",
+        f"max overshoot of k = 2 below k = 1's; max |e| after 1.5 s <= {ZERO_BAND:.1%} of the "
+        "move for k = 2 on both joints (over 20 s: in the last 5 s); k = 3 no worse than k = 2 "
+        "in RMS and in that max, both joints",
+        {"overshoot_pct_k1": _col(m5["stddob_k1"], "overshoot_pct"),
+         "overshoot_pct_k2": _col(m5["stddob_k2"], "overshoot_pct"),
+         "max_e_after_1.5s_k2": _col(m5["stddob_k2"], "max_e_after_1.5s"),
+         "max_e_after_1.5s_k3": _col(m5["stddob_k3"], "max_e_after_1.5s"),
+         "zero_threshold": ZERO_BAND * s,
+         "rms_k2_5s": _col(m5["stddob_k2"], "rms"), "rms_k3_5s": _col(m5["stddob_k3"], "rms"),
+         "max_e_last_5s_of_20s_k2": _col(m20["stddob_k2"], "max_e_last_5s"),
+         "max_e_last_5s_of_20s_k3": _col(m20["stddob_k3"], "max_e_last_5s")},
+        verdict_of(c5(m5, False), c5(m20, True)))
+
+    # C6: STD DOB acts as high-gain feedback
+    hg = gain_ratio is not None and gain_ratio >= 10.0
+    acc = accumulator_residual is not None and accumulator_residual < 1e-9
+    add("C6", "STD DOB acts as high-gain feedback", "Sec. IV-B, VII",
+        "the simulated torque obeys the accumulator tau_k = tau_(k-1) + K M̂ Ū_s,k "
+        "(relative residual < 1e-9 while unsaturated), which makes it a PI law with "
+        "proportional gain K M̂ Kd / T on e; high gain: that gain is >= 10x PD's M̂ Kp",
+        {"effective_gain_ratio": gain_ratio, "accumulator_residual": accumulator_residual},
+        REPRODUCED if (hg and acc) else NOT_REPRODUCED)
+    return claims
+
+
+# ------------------------------------------------------------------------------ figures
+def _fig(nrows: int = 1, ncols: int = 2, size: tuple[float, float] = (10, 3.6)) -> Any:
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=size, layout="constrained")
+    return fig, fig.subplots(nrows, ncols, squeeze=False)
+
+
+def _save(fig: Any, path: Path) -> Path:
+    from tddob.io import atomic_path
+
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110)
+    return path
+
+
+def figure_tracking(results: Mapping[str, Any], keys: Sequence[str], title: str, path: Path,
+                    horizon: float = paper.HORIZON) -> Path:
+    """Joint 1 and joint 2: desired vs actual, the paper's layout."""
+    fig, axes = _fig()
+    labels = {r.key: r.label for r in paper.RUNS}
+    for j in range(2):
+        ax = axes[0, j]
+        ref = None
+        for key in keys:
+            w = window(results[key], horizon)
+            ax.plot(w.t, w.theta[:, j], label=f"actual: {labels[key]}", lw=1.3)
+            ref = w
+            if results[key].diverged_at is not None and results[key].diverged_at <= horizon:
+                ax.axvline(results[key].diverged_at, color="r", ls=":", lw=1)
+                ax.annotate(f"diverged {results[key].diverged_at:.2f} s",
+                            (results[key].diverged_at, 0.5), xycoords=("data", "axes fraction"),
+                            color="r", fontsize=8, rotation=90)
+        if ref is not None:
+            ax.plot(ref.t, ref.q_ref[:, j], "k--", lw=1, label="desired")
+        ax.set_title(f"({'ab'[j]}) Joint {j + 1}")
+        ax.set_xlabel("time [s]")
+        ax.set_ylabel("position [rad]")
+        ax.set_xlim(0, horizon)
+        ax.grid(alpha=0.3)
+        lo, hi = np.min([paper.Q0[j], paper.Q_GOAL[j]]), np.max([paper.Q0[j], paper.Q_GOAL[j]])
+        pad = 0.6 * (hi - lo)
+        ax.set_ylim(lo - pad, hi + pad)
+    axes[0, 0].legend(fontsize=7, loc="lower right")
+    fig.suptitle(title)
+    return _save(fig, path)
+
+
+def figure_friction(result: Any, path: Path, horizon: float = paper.HORIZON) -> Path:
+    fig, axes = _fig()
+    w = window(result, horizon)
+    for j in range(2):
+        ax = axes[0, j]
+        ax.plot(w.t, w.friction[:, j], lw=1)
+        ax.set_title(f"Joint {j + 1}")
+        ax.set_xlabel("time [s]")
+        ax.set_ylabel("friction torque [N m]")
+        ax.grid(alpha=0.3)
+    fig.suptitle("Fig. 6: friction torque f = 5 sgn(q̇) + 3 q̇ at the sampling instants (PD run)")
+    return _save(fig, path)
+
+
+def figure_errors(results: Mapping[str, Any], path: Path, horizon: float, title: str) -> Path:
+    fig, axes = _fig(size=(11, 4))
+    labels = {r.key: r.label for r in paper.RUNS}
+    for j in range(2):
+        ax = axes[0, j]
+        for key, res in results.items():
+            w = window(res, horizon)
+            if w.t.size:
+                ax.semilogy(w.t, np.maximum(np.abs(w.error[:, j]), 1e-8),
+                            label=labels.get(key, key), lw=1)
+        ax.set_title(f"Joint {j + 1}: |e|")
+        ax.set_xlabel("time [s]")
+        ax.set_ylabel("|q_d - q| [rad]")
+        ax.set_ylim(1e-7, 1e2)
+        ax.grid(alpha=0.3, which="both")
+    axes[0, 1].legend(fontsize=7, loc="upper right")
+    fig.suptitle(title)
+    return _save(fig, path)
+
+
+# ------------------------------------------------------------------------------ outputs
+def _md_table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
+    def f(x: Any) -> str:
+        if isinstance(x, float):
+            if not math.isfinite(x):
+                return "—"
+            return f"{x:.4g}"
+        if x is None:
+            return "—"
+        return str(x)
+
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(f(x) for x in r) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+METRIC_COLUMNS = ("rms", "max_e_after_1s", "e_at_1.5s", "e_at_2s", "e_at_5s", "ss_error",
+                  "settling_time", "overshoot_pct", "peak_torque", "diverged", "diverged_at")
+
+
+def metrics_rows(m: Mapping[str, Sequence[Mapping[str, Any]]], horizon: float,
+                 T: float) -> list[dict[str, Any]]:
+    labels = {r.key: r.label for r in paper.RUNS}
+    out = []
+    for key, rows in m.items():
+        for r in rows:
+            out.append({"run": key, "label": labels.get(key, key), "T": T,
+                        "horizon": horizon, **{c: r[c] for c in ("joint", *METRIC_COLUMNS)}})
+    return out
+
+
+def write_outputs(out: Path, *, T: float, results: Mapping[str, Any],
+                  claims: Sequence[Mapping[str, Any]], metrics5: Any, metrics20: Any,
+                  verdicts_by_T: Mapping[float, Mapping[str, str]],
+                  analysis_rows: Sequence[Mapping[str, Any]], tde: Mapping[str, Any],
+                  recommendation: Mapping[str, Any] | None, wall_time: float) -> dict[str, str]:
+    """Write figures, metrics.csv/md, claims.json and REPORT.md into ``out`` (atomically)."""
+    from tddob.io import write_json, write_text
+
+    out.mkdir(parents=True, exist_ok=True)
+    files: dict[str, Path] = {}
+    files["fig6"] = figure_friction(results["pd"], out / "fig6.png")
+    files["fig7"] = figure_tracking(results, ["pd"], "Fig. 7: uncompensated case (PD)",
+                                    out / "fig7.png")
+    files["fig8"] = figure_tracking(
+        results, ["tddob_ideal", "tddob_sensor", "tddob_safe"],
+        "Fig. 8: TD DOB (ideal q̈ = the paper's idealisation; sensor q̈ = causal)",
+        out / "fig8.png")
+    files["fig9"] = figure_tracking(results, ["stddob_exact"],
+                                    "Fig. 9: STD DOB with the exact inertia M(q)", out / "fig9.png")
+    files["fig10"] = figure_tracking(results, ["stddob_k1"], "Fig. 10: STD DOB, k = 1",
+                                     out / "fig10.png")
+    files["fig11"] = figure_tracking(results, ["stddob_k2", "stddob_k3"],
+                                     "Fig. 11: STD DOB, k = 2 (and k = 3)", out / "fig11.png")
+    files["long_horizon"] = figure_errors(
+        results, out / "long_horizon.png", paper.LONG_HORIZON,
+        f"All runs over {paper.LONG_HORIZON:g} s (the paper's window is 5 s)")
+    files["errors"] = figure_errors(results, out / "errors.png", paper.HORIZON,
+                                    "Tracking error, the paper's 5 s window")
+    rows = metrics_rows(metrics5, paper.HORIZON, T) + metrics_rows(metrics20, paper.LONG_HORIZON, T)
+    if recommendation and recommendation.get("metrics20"):
+        rows += [dict(r, run="recommended", label=recommendation["label"])
+                 for r in metrics_rows({"recommended": recommendation["metrics20"]},
+                                       paper.LONG_HORIZON, T)]
+    from tddob.metrics import to_csv
+
+    files["metrics.csv"] = write_text(out / "metrics.csv", to_csv(rows))
+    header = ["run", "horizon [s]", "joint", *METRIC_COLUMNS]
+    md = _md_table(header, [[r["run"], r["horizon"], r["joint"], *[r[c] for c in METRIC_COLUMNS]]
+                            for r in rows])
+    files["metrics.md"] = write_text(out / "metrics.md", "# Metrics (errors in rad, torque in "
+                                     "N m, times in s)\n\n" + md + "\n")
+    claims_doc = {"T": T, "claims": list(claims),
+                  "verdicts_by_T": {f"{k * 1e3:g} ms": v for k, v in verdicts_by_T.items()},
+                  "tde_condition_eq24": dict(tde), "recommendation": recommendation}
+    files["claims.json"] = write_json(out / "claims.json", _jsonable(claims_doc))
+    files["REPORT.md"] = write_text(out / "REPORT.md", _report_md(
+        T=T, claims=claims, verdicts_by_T=verdicts_by_T, analysis_rows=analysis_rows, tde=tde,
+        recommendation=recommendation, metrics5=metrics5, wall_time=wall_time))
+    return {k: str(v) for k, v in files.items()}
+
+
+def _jsonable(x: Any) -> Any:
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return _jsonable(x.tolist())
+    if isinstance(x, (np.floating, float)):
+        return float(x) if math.isfinite(float(x)) else None
+    if isinstance(x, np.integer):
+        return int(x)
+    if isinstance(x, np.bool_):
+        return bool(x)
+    return x
+
+
+def _report_md(*, T: float, claims: Sequence[Mapping[str, Any]],
+               verdicts_by_T: Mapping[float, Mapping[str, str]],
+               analysis_rows: Sequence[Mapping[str, Any]], tde: Mapping[str, Any],
+               recommendation: Mapping[str, Any] | None, metrics5: Any,
+               wall_time: float) -> str:
+    from tddob import __version__
+
+    Ts = sorted(verdicts_by_T)
+    parts = [
+        "# Reproduction of Jung, Bae & Tomizuka, Section V (STD DOB)",
+        "",
+        f"Generated by `tddob reproduce` (tddob {__version__}) in {wall_time:.0f} s. Every "
+        "verdict below is computed from the runs by the stated criterion; nothing is written "
+        "by hand.",
+        "",
+        "## Scenario",
+        "",
+        f"two_link (point masses 5 kg, links 0.4 m, gravity on), friction eq. (22) "
+        f"f = {paper.FC:g} sgn(q̇) + {paper.FV:g} q̇ on both joints, M̂ = eq. (24) = "
+        "[[2.4, 0.8], [0.8, 0.8]] (`constant_part`, exact), q(0) = "
+        f"{list(paper.Q0)}, step to q_d = {list(paper.Q_GOAL)}, Kp = {paper.KP:g}, "
+        f"Kd = {paper.KD:g}. Sampling time T = {T * 1e3:g} ms (the paper never states T), "
+        f"plant integrated with h = T / {paper.default_substeps(T)} (semi-implicit Euler), "
+        "controllers sampled with zero-order hold and the one-sample delay exact.",
+        "",
+        "TD DOB's acceleration (eq. 14 prints q̇, eq. 16 shows q̈ is meant) is run in two "
+        "readings: `ideal`, the acceleration tau(t) itself produces (the paper's "
+        "continuous-time derivation: **an idealisation**, an algebraic loop the simulator "
+        "closes with the plant's own dynamics), and `sensor`, the accelerometer at t_k "
+        "(caused by tau(t - T)): what a sampled controller has. A third run uses `sensor` "
+        "with a TDE-safe M̂ (`tde_safe`).",
+        "",
+        "## Claims",
+        "",
+    ]
+    tbl = [[c["id"], c["claim"], c["figure"], f"**{c['verdict']}**"] for c in claims]
+    parts.append(_md_table(["id", "claim", "figure", f"verdict (T = {T * 1e3:g} ms)"], tbl))
+    parts += ["", "### Verdicts at other sampling times", ""]
+    parts.append(_md_table(["id", *[f"T = {t * 1e3:g} ms" for t in Ts]],
+                           [[c["id"], *[verdicts_by_T[t].get(c["id"], "—") for t in Ts]]
+                            for c in claims]))
+    parts += ["", "### Criteria, numbers and mechanism", ""]
+    for c in claims:
+        parts += [f"**{c['id']}: {c['claim']}** ({c['figure']}) — *{c['verdict']}*", "",
+                  f"- criterion: {c['criterion']}",
+                  "- numbers: " + ", ".join(f"{k} = {v}" for k, v in c["numbers"].items())]
+        if c.get("mechanism"):
+            parts.append(f"- mechanism: {c['mechanism']}")
+        parts.append("")
+    parts += [
+        "## Mechanism: the TDE condition and the eigenvalues of each loop",
+        "",
+        f"TDE condition of eq. (24)'s M̂ on two_link (gridded workspace, exact worst case): "
+        f"max rho(I - M(q)^-1 M̂) = {tde['max_radius']:.4f} "
+        f"({'satisfied' if tde['satisfied'] else 'violated'}; "
+        f"{100 * tde['violation_fraction']:.1f} % of the workspace violates it); "
+        f"`tde_safe` scales M̂ by alpha = {tde['safe_alpha']:.4f}.",
+        "",
+        "Exact discrete closed loops (`tddob.analysis`: ZOH plant M(q0) with viscous friction "
+        "3 N m s/rad, Coulomb dropped, gravity linearised, one-sample delay exact). "
+        "rho = spectral radius, growth = ln(rho)/T [1/s] (> 0 grows), freq = oscillation "
+        "frequency of the dominant mode:",
+        "",
+    ]
+    parts.append(_md_table(
+        ["loop", "figure", "where", "T [ms]", "rho", "growth [1/s]", "freq [Hz]", "stable"],
+        [[r["controller"], r["figure"], r["where"], r["T"] * 1e3, r["rho"], r["growth"],
+          r["freq"], r["stable"]] for r in analysis_rows]))
+    parts += ["", "## What the toolkit recommends instead", ""]
+    if recommendation:
+        parts += [recommendation["why"], ""]
+        if recommendation.get("metrics20"):
+            parts.append(_md_table(
+                ["joint", "RMS (20 s)", "max |e| last 5 s", "|e| at 20 s", "peak torque",
+                 "diverged"],
+                [[r["joint"], r["rms"], r["max_e_last_5s"], r["e_at_end"], r["peak_torque"],
+                  r["diverged"]] for r in recommendation["metrics20"]]))
+    else:
+        parts.append("No candidate was predicted stable at every checked configuration.")
+    parts += ["", "## Files", "",
+              "fig6.png … fig11.png (the paper's figures), long_horizon.png (all runs over "
+              "20 s), errors.png (|e| over the paper's 5 s), metrics.csv / metrics.md (every "
+              "run × joint, both horizons), claims.json (this report's data).", ""]
+    return "\n".join(parts)

@@ -1,0 +1,73 @@
+"""The reproduction at a coarse T: verdicts recomputed from runs, checked against the analysis."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from tddob import paper, report
+from tddob.analysis.paper import paper_loops
+from tddob.reproduce import claims_at, reproduce
+
+T_COARSE = 5e-3
+
+
+@pytest.fixture(scope="module")
+def coarse() -> dict:
+    # h = 1 ms plant steps: coarse, fast, and still well inside every loop's time scale
+    return paper.run_paper(T_COARSE, paper.LONG_HORIZON, substeps=5)
+
+
+def test_verdicts_follow_the_analysis(coarse: dict) -> None:
+    claims, m5, m20 = claims_at(coarse)
+    v = {c["id"]: c["verdict"] for c in claims}
+    assert set(v.values()) <= set(report.VERDICTS)
+    rows = paper_loops(T_COARSE, n_q2=9)
+    growth = {r["figure"]: max(x["growth"] for x in rows if x["figure"] == r["figure"])
+              for r in rows}
+    # the analysis (an independent, linear derivation) decides what the runs may show:
+    # PD is stable but has no integral action -> C1 holds
+    assert growth["Fig. 7"] < 0 and v["C1"] == report.REPRODUCED
+    # causal TD DOB with eq. (24)'s M̂ unstable, ideal stable -> only under the idealisation
+    assert growth["Fig. 8"] > 0 and growth["Fig. 8 (idealisation)"] < 0
+    assert v["C2"] == report.IDEAL_ONLY
+    # the STD DOB loops grow (b kd < m kp): over 20 s they cannot hold
+    for fig, cid in (("Fig. 9", "C3"), ("Fig. 11", "C5")):
+        assert growth[fig] > 0
+        assert v[cid] != report.REPRODUCED
+    assert v["C6"] == report.REPRODUCED
+
+
+def test_tddob_sensor_diverges_and_safe_mhat_holds(coarse: dict) -> None:
+    assert coarse["tddob_sensor"].diverged_at is not None
+    assert coarse["tddob_safe"].success
+    m = report.run_metrics(coarse["tddob_safe"], paper.HORIZON)
+    assert all(r["e_at_end"] < 0.02 * s for r, s in zip(m, paper.steps(), strict=True))
+
+
+def test_reproduce_writes_every_output(tmp_path: Path) -> None:
+    res = reproduce(tmp_path, T=T_COARSE, other_T=(), recommend_controller=False, substeps=5)
+    for name in ("fig6.png", "fig7.png", "fig8.png", "fig9.png", "fig10.png", "fig11.png",
+                 "long_horizon.png", "errors.png", "metrics.csv", "metrics.md", "claims.json",
+                 "REPORT.md"):
+        assert (tmp_path / name).stat().st_size > 0, name
+    doc = json.loads((tmp_path / "claims.json").read_text())
+    assert [c["id"] for c in doc["claims"]] == ["C1", "C2", "C3", "C4", "C5", "C6"]
+    text = (tmp_path / "REPORT.md").read_text()
+    for c in res.claims:
+        assert c["verdict"] in text
+    assert not list(tmp_path.glob(".*"))  # no temporary files left behind
+
+
+def test_cli_reproduce_json(tmp_path: Path) -> None:
+    out = subprocess.run(
+        [sys.executable, "-m", "tddob", "reproduce", "--T", "0.005", "--substeps", "5",
+         "--other-T", "--no-recommend", "--json", "--out", str(tmp_path)],
+        capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    doc = json.loads(out.stdout)
+    assert len(doc["claims"]) == 6 and doc["files"]["REPORT.md"].endswith("REPORT.md")
