@@ -123,7 +123,11 @@ def _mechanisms(rows: list[dict[str, Any]], tde: dict[str, Any], T: float) -> di
               "static error",
         "C2": say("Fig. 8") + f"; the TDE condition of eq. (24)'s M̂ is violated on "
               f"{100 * tde['violation_fraction']:.0f} % of the workspace (max radius "
-              f"{tde['max_radius']:.3f}); " + say("Fig. 8 (idealisation)") + "; with "
+              f"{tde['max_radius']:.3f}) and the paper's own configurations sit on its "
+              f"boundary (rho(I - M^-1 M̂) = {tde.get('radius_at_q0', math.nan):.4f} at q(0), "
+              f"{tde.get('radius_at_goal', math.nan):.4f} at the goal: det(M̂ - 2M) = "
+              "1.28 - 2.56 cos^2 q2 = 0 at q2 = ±pi/4), where the one-sample delay tips it "
+              "over; " + say("Fig. 8 (idealisation)") + "; with "
               f"`tde_safe` M̂ (alpha = {tde['safe_alpha']:.3f}): "
               + say(f"Fig. 8, tde_safe M̂ (alpha={tde['safe_alpha']:.3g})"),
         "C3": say("Fig. 9") + std,
@@ -216,6 +220,9 @@ def reproduce(out: str | Path = "out/paper", *, T: float = 1e-3,
     Mh = inertia.constant_part(robot)
     rep = inertia.tde_condition(robot, Mh)
     tde = dict(rep.to_dict(), safe_alpha=inertia.safe_alpha(rep))
+    for name, q in (("radius_at_q0", paper.Q0), ("radius_at_goal", paper.Q_GOAL)):
+        lam = inertia.pencil_eigenvalues(robot.mass_matrix(q), Mh)
+        tde[name] = float(max(abs(1.0 - lam[0]), abs(1.0 - lam[-1])))
     rows = paper_loops(T)
     mech = _mechanisms(rows, tde, T)
     results = paper.run_paper(T, paper.LONG_HORIZON, progress=progress, substeps=substeps)
