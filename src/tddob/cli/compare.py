@@ -1,0 +1,94 @@
+"""``tddob compare``: the tracking benchmark (PD, TD DOB, STD DOB) on one arm or all of them.
+
+Example::
+
+    tddob compare panda --out out/compare/panda
+    tddob compare --all --json
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+from tddob.errors import ConfigError
+
+
+def register(sub: Any) -> None:
+    from tddob.compare import CONTROLLER_KEYS, MOVES
+
+    p = sub.add_parser(
+        "compare", help="tracking benchmark: robot x controller table and plots",
+        description=(__doc__ or "").splitlines()[0],
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("robot", nargs="?", default=None, help="catalog name (tddob robots)")
+    p.add_argument("--all", action="store_true", help="every arm of the catalog")
+    p.add_argument("--json", action="store_true", help="print the rows as JSON")
+    p.add_argument("--out", default=None,
+                   help="output folder (default out/compare/ROBOT; with --all, one per arm)")
+    p.add_argument("--no-plots", action="store_true")
+    p.add_argument("--T", type=float, default=1e-3, help="sampling time [s]")
+    p.add_argument("--duration", type=float, default=None,
+                   help="per run [s] (default move time + 2 s)")
+    p.add_argument("--move-time", type=float, default=None,
+                   help="[s] (default from the velocity limits, >= 1 s)")
+    p.add_argument("--controllers", nargs="+", default=None, choices=CONTROLLER_KEYS,
+                   metavar="KEY", help=f"subset of: {', '.join(CONTROLLER_KEYS)}")
+    p.add_argument("--moves", nargs="+", default=list(MOVES), choices=MOVES)
+    p.add_argument("--gains", default="rule", choices=("rule", "pd", "paper"),
+                   help="rule: per-family law; pd: the PD rule for all; paper: 80/40")
+    p.add_argument("--mhat", default="constant_part", help="inertia extractor")
+    p.add_argument("--payload", type=float, default=1.0, help="[kg] at the last frame")
+    p.add_argument("--friction", default="scaled", choices=("scaled", "urdf"))
+    p.add_argument("--seed", type=int, default=0)
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from tddob import catalog
+    from tddob.cli import emit_json
+    from tddob.compare import compare
+
+    if args.all == (args.robot is not None):
+        raise ConfigError("robot: give one ROBOT or --all (not both, not neither)")
+    names = catalog.robot_names() if args.all else [args.robot]
+    bar = None
+    if args.all:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=len(names), desc="compare", unit="arm", disable=args.json)
+    out_rows: list[dict[str, Any]] = []
+    summary: list[dict[str, Any]] = []
+    for name in names:
+        if bar is not None:
+            bar.set_postfix_str(name)
+        res = compare(name, T=args.T, duration=args.duration, move_time=args.move_time,
+                      controllers=args.controllers, moves=args.moves, gains=args.gains,
+                      extractor=args.mhat, payload=args.payload, friction=args.friction,
+                      seed=args.seed)
+        base = Path(args.out) if args.out else Path("out") / "compare"
+        d = base / name if (args.all or not args.out) else base
+        res.save(d, plots=not args.no_plots)
+        out_rows.extend(res.rows)
+        summary.append({"robot": name, "wall_time_s": res.wall_time, "out": str(d),
+                        "tde_side": res.setup["tde"]["side"],
+                        "tde_alpha": res.setup["tde"]["alpha"]})
+        if not args.json:
+            if bar is not None:
+                bar.write(f"\n## {name} ({res.wall_time:.1f} s, out: {d})\n\n{res.table()}")
+            else:
+                print(f"## {name} ({res.wall_time:.1f} s, out: {d})\n\n{res.table()}")
+        if bar is not None:
+            bar.update(1)
+    if bar is not None:
+        bar.close()
+    if args.all:
+        from tddob.compare import _finite
+        from tddob.io import write_json
+
+        base = Path(args.out) if args.out else Path("out") / "compare"
+        write_json(base / "all.json", _finite({"rows": out_rows, "arms": summary}))
+    if args.json:
+        emit_json({"rows": out_rows, "arms": summary})
+    return 0
