@@ -71,3 +71,18 @@ def test_cli_reproduce_json(tmp_path: Path) -> None:
     assert out.returncode == 0, out.stderr[-2000:]
     doc = json.loads(out.stdout)
     assert len(doc["claims"]) == 6 and doc["files"]["REPORT.md"].endswith("REPORT.md")
+
+
+def test_readme_findings_match_the_computed_verdicts(coarse: dict) -> None:
+    # the README states the verdicts; they must be what the code computes (checked here at
+    # the coarse T, where the reproduction gives the same verdicts as at 1 ms)
+    import re
+
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    short = {"reproduced": report.REPRODUCED, "not reproduced": report.NOT_REPRODUCED,
+             "only under the idealisation": report.IDEAL_ONLY,
+             "only within the paper's window": report.WINDOW_ONLY}
+    stated = {m.group(1): short[m.group(2).strip()]
+              for m in re.finditer(r"^\| (C\d) [^|]*\| ([^|]+)\|", readme, re.M)}
+    claims, _, _ = claims_at(coarse)
+    assert stated == {c["id"]: c["verdict"] for c in claims}
