@@ -178,6 +178,14 @@ def simulate(plant: Plant, controller: Controller, reference: Reference, *, T: f
             raise SimulationError(f"controller.ideal_gain: expected a finite ({nv}, {nv}), "
                                   f"got shape {G.shape}")
 
+    run = dict(T=T, duration=duration, n_steps=n, substeps=substeps, integrator=integrator,
+               log_every=log_every, seed=seed, q0=theta0.tolist(), v0=v_init.tolist(),
+               q_bound=q_bound, v_bound=v_bound)
+    if _fusable(plant, controller, substeps, integrator):
+        return _simulate_fused(plant, controller, reference, T=T, n=n, theta0=theta0,
+                               v_init=v_init, log_every=log_every, q_bound=q_bound,
+                               v_bound=v_bound, progress=progress, run=run)
+
     # ------------------------------------------------------------------- buffers
     # One packed row holds everything that is logged per instant, so that logging is
     # one row copy: [q (nq) | v | a | tau_cmd | tau_applied | q_ref | v_ref | a_ref | f | d].
@@ -368,32 +376,43 @@ def simulate(plant: Plant, controller: Controller, reference: Reference, *, T: f
     del L
     if L_dh is not None:
         arrays["d_hat"] = L_dh[:row]
-    rows = row
-    if diverged_at is not None:
-        rows = _finite_prefix(arrays, rows)
-        arrays = {key: arr[:rows] for key, arr in arrays.items()}
-    if vector_space:
-        arrays["theta"] = arrays["q"].copy()
-    else:
-        arrays["theta"] = np.array([pin.difference(model, q_neutral, qi) for qi in arrays["q"]]
-                                   ).reshape(rows, nv)
     if diverged_at is None and saturated_ideal:
         message = (f"completed; ideal acceleration loop saturated at {saturated_ideal} "
                    "sampling instants (solution approximate there)")
+    return _finish(arrays, row, robot, plant, controller, reference, acc_mode, diverged_at,
+                   message, wall, k, saturated_ideal, run, path="generic")
+
+
+def _finish(arrays: dict[str, np.ndarray], rows: int, robot: Any, plant: Plant,
+            controller: Any, reference: Reference, acc_mode: Any, diverged_at: float | None,
+            message: str, wall: float, steps_done: int, saturated_ideal: int,
+            run: dict[str, Any], *, path: str,
+            versions: dict[str, str] | None = None) -> Result:
+    """The Result of one arm from its logged arrays (no theta yet): drop non-finite rows
+    after a divergence, add theta, assemble the metadata (shared by the batched loop)."""
+    model = robot.model
+    nv = robot.nv
+    if diverged_at is not None:
+        rows = _finite_prefix(arrays, rows)
+        arrays = {key: arr[:rows] for key, arr in arrays.items()}
+    if robot.nq == nv:
+        arrays["theta"] = arrays["q"].copy()
+    else:
+        q_neutral = pin.neutral(model)
+        arrays["theta"] = np.array([pin.difference(model, q_neutral, qi) for qi in arrays["q"]]
+                                   ).reshape(rows, nv)
     metadata = {
         "robot": robot.name, "variant": robot.variant, "joint_names": robot.joint_names,
-        "nq": nq, "nv": nv,
+        "nq": robot.nq, "nv": nv,
         "controller": _spec_dict(controller),
         "acceleration": acc_mode,
         "reference": reference.to_dict(),
         "plant": plant.describe(),
-        "T": T, "duration": duration, "n_steps": n, "substeps": substeps,
-        "integrator": integrator, "log_every": log_every, "seed": seed,
-        "q0": theta0.tolist(), "v0": v_init.tolist(),
-        "q_bound": q_bound, "v_bound": v_bound,
+        **run,
         "ideal_loop_saturated_steps": saturated_ideal,
-        "wall_time_s": wall, "steps_done": k,
-        "versions": package_versions(),
+        "wall_time_s": wall, "steps_done": steps_done,
+        "loop": path,
+        "versions": package_versions() if versions is None else versions,
     }
     return Result(**arrays, metadata=metadata, success=diverged_at is None, message=message,
                   diverged_at=diverged_at)
@@ -487,3 +506,266 @@ def _rk4_step(model: Any, data: Any, q: np.ndarray, v: np.ndarray, a1: np.ndarra
     v_new = v + c * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
     q_new = add(q, c * (v1 + 2.0 * v2 + 2.0 * v3 + v4))
     return q_new, v_new
+
+
+# ------------------------------------------------------------------ the fused loop
+#: set to False to send every run through the generic protocol loop (tests compare both)
+FUSED = True
+_CHUNK = 256  # sampling instants per chunk of the fused loop
+
+# Row layout of the fused loop, in blocks of nv (joint coordinates; nq == nv there). S is
+# the STD DOB's accumulator s = tau_applied + D v (its s(t - T) of the next instant).
+_QR, _VR, _AR, _D, _Q, _V, _SG, _A, _CMD, _F, _U, _APP, _S = range(13)
+_NB = 13
+# The control input of row k is the contiguous stretch from block _S of row k-1 to block
+# _SG of row k (8 blocks); its outputs are blocks _CMD.._S of row k.
+_N_IN = 1 + _SG + 1
+
+
+def _fusable(plant: Plant, controller: Any, substeps: int, integrator: str) -> bool:
+    """True when the run can take the fused loop (see :func:`_simulate_fused`)."""
+    from tddob.controllers.pd import PD
+    from tddob.controllers.std_dob import STDDOB
+
+    fr = plant.friction
+    return (FUSED and type(controller) in (STDDOB, PD)
+            and np.ndim(controller.spec.Mhat) == 2
+            and plant.sensors is None and plant.robot.nq == plant.robot.nv
+            and substeps == 1 and integrator == "euler"
+            and (fr is None or fr.stribeck is None))
+
+
+def _fused_gain(controller: Any, plant: Plant) -> tuple[np.ndarray, np.ndarray, bool]:
+    """The (5 nv, 8 nv) matrix of the fused step, D (nv,), and whether d_hat is logged.
+
+    Outputs [tau_cmd, f, u, tau_applied, s] of row k from the input stretch
+    [s(k-1), qr, vr, ar, d, q, v, sg] (row k). The control law comes from the controller's
+    own pure gain function (``std_dob_gain`` / ``pd_gain``: the matrix its ``step``
+    applies); friction f = Fc sg + Fv v, u = tau - f + d and s = tau + D v are linear too.
+    """
+    from tddob.controllers.pd import PD, pd_gain
+    from tddob.controllers.std_dob import std_dob_gain
+
+    nv = controller.nv
+    sp = controller.spec
+    I = np.eye(nv)
+
+    def col(block: int) -> slice:  # a block of row k in the input stretch
+        return slice((1 + block) * nv, (2 + block) * nv)
+
+    tau = np.zeros((nv, _N_IN * nv))
+    D = np.zeros(nv)
+    if type(controller) is PD:
+        Gc = pd_gain(sp.Mhat, sp.Kp, sp.Kd, sp.feedforward)
+        slots = ["q_d", "v_d", "q", "v"] + (["a_d"] if sp.feedforward else [])
+        logs_dh = False
+    else:
+        Gc = std_dob_gain(sp.Mhat, sp.Kp, sp.Kd, sp.K, sp.D, sp.K_side)
+        slots = ["q_d", "v_d", "q", "v", "s_prev"]
+        logs_dh = True
+        D = np.array(sp.D, dtype=float)
+    where = {"q_d": col(_QR), "v_d": col(_VR), "a_d": col(_AR), "q": col(_Q), "v": col(_V),
+             "s_prev": slice(0, nv)}
+    for i, slot in enumerate(slots):
+        tau[:, where[slot]] += Gc[:, i * nv:(i + 1) * nv]
+    fk = plant._friction_kernel
+    f = np.zeros_like(tau)
+    if fk is not None:
+        f[:, col(_V)] = np.diag(fk.Fv)
+        f[:, col(_SG)] = np.diag(fk.Fc)
+    d = np.zeros_like(tau)
+    d[:, col(_D)] = I
+    s = tau.copy()
+    s[:, col(_V)] += np.diag(D)
+    return np.ascontiguousarray(np.vstack([tau, f, tau - f + d, tau, s])), D, logs_dh
+
+
+def _simulate_fused(plant: Plant, controller: Any, reference: Reference, *, T: float, n: int,
+                    theta0: np.ndarray, v_init: np.ndarray, log_every: int, q_bound: float,
+                    v_bound: float, progress: bool, run: dict[str, Any]) -> Result:
+    """The same loop as :func:`simulate` for the registry's STD DOB and PD (one arm,
+    exact sensors, nq == nv, Euler, one sub-step, Coulomb + viscous friction).
+
+    Every sampling instant is one row of a chunk buffer (layout ``_QR.._S``); the step is
+    the friction sign, one matrix-vector product for (tau_cmd, f, u, tau_applied, s) (the
+    controller's own gain matrix, :func:`_fused_gain`), ``pin.aba``, and one product for
+    the semi-implicit Euler update (q, v) <- (q + h v + h^2 a, v + h a) written into the
+    next row. The reference and the disturbance are evaluated per chunk; the divergence
+    test runs per chunk on all its rows (rows after the first bad one are discarded, so
+    the Result is the generic loop's). The controller object is reset (which validates
+    q0, v0) but not stepped: after the run it is in its reset state.
+    Equal to the generic loop up to rounding (the tests compare the two).
+    """
+    robot = plant.robot
+    nv = robot.nv
+    model = robot.model
+    data = model.createData()
+    controller.reset(theta0.copy(), v_init.copy())
+    Gf, D, logs_dh = _fused_gain(controller, plant)
+    damped = bool(np.any(D > 0))
+    W = _NB * nv
+    fk = plant._friction_kernel
+    smooth = None if fk is None else fk.smooth
+    dist = plant._disturbance_kernel
+    lim_p = plant.tau_limit
+    lim_c = controller.spec.tau_limit
+    clip = lim_p is not None or lim_c is not None
+    lim_a = neg_a = lim_c_ = neg_c = None
+    if clip:  # only tau_cmd and f from the product; saturate, then u and s
+        Gf = np.ascontiguousarray(Gf[:2 * nv])
+        lim_a = (lim_c if lim_p is None else lim_p if lim_c is None
+                 else np.minimum(lim_p, lim_c))
+        neg_a = -lim_a
+        if lim_c is not None:
+            lim_c_, neg_c = lim_c, -lim_c
+    h = T
+    P = np.zeros((2 * nv, 4 * nv))  # [q, v, sg, a] -> [q + h v + h^2 a, v + h a]
+    I = np.eye(nv)
+    P[:nv, :nv] = I
+    P[:nv, nv:2 * nv] = h * I
+    P[:nv, 3 * nv:] = (h * h) * I
+    P[nv:, nv:2 * nv] = I
+    P[nv:, 3 * nv:] = h * I
+
+    R = min(_CHUNK, n + 1)
+    C = np.zeros((R + 2, W))  # row 0: the previous instant; rows 1..R: this chunk
+    flat = C.reshape(-1)
+
+    def b(i: int, blk: int, nb: int = 1) -> np.ndarray:
+        return flat[i * W + blk * nv: i * W + (blk + nb) * nv]
+
+    full_rows, fast_rows = [], []
+    for i in range(1, R + 1):
+        x = flat[(i - 1) * W + _S * nv: i * W + (_SG + 1) * nv]
+        y = b(i, _CMD, 2 if clip else 5)
+        full_rows.append((x, y, b(i, _Q), b(i, _V), b(i, _SG), b(i, _U), b(i, _A),
+                          b(i, _CMD), b(i, _F), b(i, _APP), b(i, _S), b(i, _D), b(i, _Q, 4),
+                          b(i + 1, _Q, 2)))
+        fast_rows.append((x, y, b(i, _Q), b(i, _V), b(i, _SG), b(i, _U), b(i, _A),
+                          b(i, _Q, 4), b(i + 1, _Q, 2)))
+    C[1, _Q * nv:(_Q + 1) * nv] = theta0
+    C[1, _V * nv:(_V + 1) * nv] = v_init
+    # the common case (hard-sign or no friction, no saturation) gets its own loop
+    fast = not clip and smooth is None
+
+    n_rows = n // log_every + 1
+    LF = np.empty((n_rows, W))
+    L_dh = np.empty((n_rows, nv)) if logs_dh else None
+    L_t = np.empty(n_rows)
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=n, unit="step", desc=f"simulate {robot.name}", mininterval=0.5)
+    # bound methods and positional ufunc outputs: np.dot's dispatch costs ~0.5 us a call
+    aba = pin.aba
+    ctrl = Gf.dot
+    euler = P.dot
+    put = np.positive  # put(src, dst): a ufunc copy, cheaper than np.copyto
+    sign = np.sign if fk is not None else None
+    tanh = np.tanh
+    multiply = np.multiply
+    subtract = np.subtract
+    copyto = np.copyto
+    np_clip = np.clip
+    inv_vs = None if smooth is None else 1.0 / smooth
+
+    def sl(blk: int) -> slice:
+        return slice(blk * nv, (blk + 1) * nv)
+
+    qs, vs = sl(_Q), sl(_V)
+    diverged_at: float | None = None
+    message = "completed"
+    row = 0
+    k = 0
+    k0 = 0
+    wall = time.perf_counter()
+    with np.errstate(over="ignore", invalid="ignore"):
+        while k0 <= n:
+            r = min(R, n + 1 - k0)
+            ts = np.arange(k0, k0 + r) * T
+            qd, vd, ad = reference.evaluate(ts)
+            C[1:r + 1, sl(_QR)] = qd
+            C[1:r + 1, sl(_VR)] = vd
+            C[1:r + 1, sl(_AR)] = ad
+            if dist is not None:
+                for i in range(r):
+                    dist(float(ts[i]), full_rows[i][11])
+            if fast and sign is not None:  # the benchmark's case: four calls and ABA
+                for x, y, q, v, sg, u, a_slot, qvsa, nxt in fast_rows[:r]:
+                    sign(v, sg)
+                    ctrl(x, out=y)
+                    put(aba(model, data, q, v, u), a_slot)
+                    euler(qvsa, out=nxt)
+            elif fast:
+                for x, y, q, v, _sg, u, a_slot, qvsa, nxt in fast_rows[:r]:
+                    ctrl(x, out=y)
+                    put(aba(model, data, q, v, u), a_slot)
+                    euler(qvsa, out=nxt)
+            else:
+                for (x, y, q, v, sg, u, a_slot, cmd, f, app, s, d, qvsa,
+                     nxt) in full_rows[:r]:
+                    if sign is not None:
+                        if inv_vs is None:
+                            sign(v, out=sg)
+                        else:
+                            multiply(v, inv_vs, out=sg)
+                            tanh(sg, out=sg)
+                    ctrl(x, out=y)
+                    if clip:
+                        if neg_c is not None:
+                            np_clip(cmd, neg_c, lim_c_, out=cmd)
+                        np_clip(cmd, neg_a, lim_a, out=app)
+                        subtract(app, f, out=u)
+                        if dist is not None:
+                            u += d
+                        if damped:
+                            multiply(v, D, out=s)
+                            s += app
+                        else:
+                            copyto(s, app)
+                    put(aba(model, data, q, v, u), a_slot)
+                    euler(qvsa, out=nxt)
+            # divergence: the first bad row of this chunk ends the run there
+            Qc, Vc = C[1:r + 1, qs], C[1:r + 1, vs]
+            bad = ~(np.isfinite(Qc).all(axis=1) & np.isfinite(Vc).all(axis=1))
+            bad |= np.abs(Qc).max(axis=1) > q_bound
+            bad |= np.abs(Vc).max(axis=1) > v_bound
+            end = r
+            if bad.any():
+                end = int(np.argmax(bad))
+                kb = k0 + end
+                diverged_at = kb * T
+                why = _divergence(C[end + 1, qs], C[end + 1, vs], C[end + 1, qs], q_bound,
+                                  v_bound)
+                message = f"diverged at t = {diverged_at:.6g} s (step {kb}): {why}"
+            first = (-k0) % log_every
+            m = len(range(first, end, log_every))
+            LF[row:row + m] = C[1 + first:end + 1:log_every]
+            if L_dh is not None:  # d_hat at k is s(k-1), the previous row's S block
+                L_dh[row:row + m] = C[first:end:log_every, sl(_S)]
+            L_t[row:row + m] = ts[first:end:log_every]
+            row += m
+            k = k0 + end if diverged_at is not None else k0 + r - 1
+            if bar is not None:
+                bar.update(min(r, n - bar.n))
+            if diverged_at is not None:
+                break
+            k0 += r
+            C[0] = C[r]  # the previous instant of the next chunk
+            C[1, qs] = C[r + 1, qs]
+            C[1, vs] = C[r + 1, vs]
+    wall = time.perf_counter() - wall
+    if bar is not None:
+        bar.close()
+
+    def col(blk: int) -> np.ndarray:
+        return LF[:row, sl(blk)].copy()
+
+    arrays = {"t": L_t[:row], "q": col(_Q), "v": col(_V), "a": col(_A), "tau_cmd": col(_CMD),
+              "tau_applied": col(_APP), "q_ref": col(_QR), "v_ref": col(_VR),
+              "a_ref": col(_AR), "friction": col(_F), "disturbance": col(_D)}
+    if L_dh is not None:
+        arrays["d_hat"] = L_dh[:row]
+    return _finish(arrays, row, robot, plant, controller, reference, None, diverged_at,
+                   message, wall, k, 0, run, path="fused")
