@@ -32,17 +32,40 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from tddob import _validate as val
-from tddob.errors import ConfigError, UnknownNameError, closest_first
+from tddob.errors import ConfigError, ShapeError, UnknownNameError, closest_first
 
 if TYPE_CHECKING:
     from tddob.robot import Robot
 
 __all__ = [
     "constant_part", "at_configuration", "workspace_mean", "diagonal", "scaled",
-    "user_matrix", "extract", "EXTRACTORS", "TdeReport", "tde_condition", "tde_safe",
+    "user_matrix", "extract", "EXTRACTORS", "EXTRACTOR_PARAMS", "TdeReport", "tde_condition",
+    "tde_safe",
     "safe_alpha",
     "pencil_eigenvalues",
 ]
+
+
+# ---------------------------------------------------------------------------- validation
+def _robot(robot: Any) -> Robot:
+    from tddob.robot import Robot
+
+    if not isinstance(robot, Robot):
+        raise ConfigError(f"robot: expected a tddob Robot, got {type(robot).__name__}")
+    return robot
+
+
+def _seed(seed: Any) -> int:
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ConfigError(f"seed: expected an integer >= 0, got {seed!r}")
+    return int(seed)
+
+
+def _square(Mhat: Any) -> np.ndarray:
+    M = val.finite_array("Mhat", Mhat)
+    if M.ndim != 2 or M.shape[0] != M.shape[1] or M.shape[0] == 0:
+        raise ShapeError(f"Mhat: expected a square (nv, nv) matrix, got shape {M.shape}")
+    return M
 
 
 # ---------------------------------------------------------------------------- extractors
@@ -87,9 +110,13 @@ def constant_part(robot: Robot, *, points: int = 3, max_points: int = 500_000,
         max_points: past this many grid points, fall back to ``n_samples`` Monte-Carlo
             samples over the torus (not exact; the fallback is rare: 13+ joints).
     """
+    robot = _robot(robot)
     points = val.positive_int("points", points)
     if points < 3:
         raise ConfigError(f"points: expected >= 3 nodes per joint (exactness), got {points}")
+    max_points = val.positive_int("max_points", max_points)
+    n_samples = val.positive_int("n_samples", n_samples)
+    seed = _seed(seed)
     axes = _quadrature_axes(robot, points)
     total = math.prod(len(a[0]) for a in axes)
     acc = np.zeros((robot.nv, robot.nv))
@@ -110,14 +137,16 @@ def constant_part(robot: Robot, *, points: int = 3, max_points: int = 500_000,
 
 def at_configuration(robot: Robot, q: Any = None) -> np.ndarray:
     """M(q) at one configuration (nq,) (default: the neutral one), as a constant M̂."""
+    robot = _robot(robot)
     q = robot.neutral() if q is None else q
     return val.spd_matrix("at_configuration", robot.mass_matrix(q), robot.nv).copy()
 
 
 def workspace_mean(robot: Robot, *, n: int = 256, seed: int = 0) -> np.ndarray:
     """The mean of M(q) over ``n`` configurations uniform inside the joint limits."""
+    robot = _robot(robot)
     n = val.positive_int("n", n)
-    rng = np.random.default_rng(seed)
+    rng = np.random.default_rng(_seed(seed))
     acc = np.zeros((robot.nv, robot.nv))
     for _ in range(n):
         acc += robot.mass_matrix(robot.random_configuration(rng))
@@ -126,24 +155,20 @@ def workspace_mean(robot: Robot, *, n: int = 256, seed: int = 0) -> np.ndarray:
 
 def diagonal(Mhat: Any) -> np.ndarray:
     """The diagonal part of an M̂ (decoupled joints)."""
-    M = np.asarray(Mhat, dtype=float)
-    if M.ndim != 2 or M.shape[0] != M.shape[1]:
-        raise ConfigError(f"Mhat: expected a square matrix, got shape {M.shape}")
+    M = _square(Mhat)
     return val.spd_matrix("diagonal(Mhat)", np.diag(np.diag(M)), M.shape[0]).copy()
 
 
 def scaled(Mhat: Any, alpha: float) -> np.ndarray:
     """alpha * M̂, alpha > 0."""
     alpha = val.positive_scalar("alpha", alpha)
-    M = np.asarray(Mhat, dtype=float)
-    if M.ndim != 2:
-        raise ConfigError(f"Mhat: expected a square matrix, got shape {M.shape}")
+    M = _square(Mhat)
     return val.spd_matrix("scaled(Mhat)", alpha * M, M.shape[0]).copy()
 
 
 def user_matrix(M: Any, nv: int) -> np.ndarray:
     """A user-given M̂, checked: shape (nv, nv), finite, symmetric, positive definite."""
-    return val.spd_matrix("Mhat", M, int(nv)).copy()
+    return val.spd_matrix("Mhat", M, val.positive_int("nv", nv)).copy()
 
 
 EXTRACTORS: dict[str, Callable[..., np.ndarray]] = {
@@ -153,15 +178,28 @@ EXTRACTORS: dict[str, Callable[..., np.ndarray]] = {
     "diagonal": lambda robot, **kw: diagonal(constant_part(robot, **kw)),
 }
 
+#: the keyword arguments each extractor takes (``extract`` refuses others)
+EXTRACTOR_PARAMS: dict[str, tuple[str, ...]] = {
+    "constant_part": ("points", "max_points", "n_samples", "seed"),
+    "neutral": ("q",),
+    "workspace_mean": ("n", "seed"),
+    "diagonal": ("points", "max_points", "n_samples", "seed"),
+}
+
 
 def extract(name: str, robot: Robot, **kwargs: Any) -> np.ndarray:
     """M̂ by extractor name (``EXTRACTORS``): constant_part, neutral, workspace_mean, diagonal."""
-    fn = EXTRACTORS.get(name)
+    fn = EXTRACTORS.get(name) if isinstance(name, str) else None
     if fn is None:
         raise UnknownNameError(
             f"extractor: unknown name {name!r}; known (closest first): "
-            f"{', '.join(closest_first(name, EXTRACTORS))}")
-    return fn(robot, **kwargs)
+            f"{', '.join(closest_first(str(name), EXTRACTORS))}")
+    allowed = EXTRACTOR_PARAMS[name]
+    unknown = sorted(set(kwargs) - set(allowed))
+    if unknown:
+        raise ConfigError(f"{unknown[0]}: not a parameter of extractor {name!r}; its "
+                          f"parameters: {', '.join(allowed) or 'none'}")
+    return fn(_robot(robot), **kwargs)
 
 
 # ------------------------------------------------------------------------ TDE condition
@@ -234,8 +272,13 @@ def tde_condition(robot: Robot, Mhat: Any, *, n: int = 2000, seed: int = 0,
     bounded scalar search, which makes the worst case exact to the solver's tolerance;
     otherwise ``n`` configurations are sampled uniformly inside the limits.
     """
+    robot = _robot(robot)
     Mh = user_matrix(Mhat, robot.nv)
     n = val.positive_int("n", n)
+    seed = _seed(seed)
+    if grid is not None and (isinstance(grid, bool) or not isinstance(grid, (int, np.integer))
+                             or grid < 0):
+        raise ConfigError(f"grid: expected None or an integer >= 0 (0: sample), got {grid!r}")
     configs, gridded = _workspace_configs(robot, n, seed, grid)
     radii = np.empty(len(configs))
     lmin, lmax = np.inf, -np.inf
@@ -302,6 +345,8 @@ def tde_safe(robot: Robot, Mhat: Any, *, margin: float = 0.1, side: str = "both"
 
 def safe_alpha(rep: TdeReport, *, margin: float = 0.1, side: str = "both") -> float:
     """``tde_safe``'s answer from an existing :class:`TdeReport` (no new samples)."""
+    if not isinstance(rep, TdeReport):
+        raise ConfigError(f"rep: expected a TdeReport (tde_condition), got {type(rep).__name__}")
     margin = val.positive_scalar("margin", margin)
     if margin >= 1.0:
         raise ConfigError(f"margin: expected 0 < margin < 1, got {margin}")

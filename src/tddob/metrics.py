@@ -147,8 +147,18 @@ def _fmt(x: Any) -> str:
     return str(x)
 
 
+def _rows(rows: Any) -> list[Mapping[str, Any]]:
+    """A list of dict rows (what joint_metrics / metrics_table return)."""
+    if isinstance(rows, (str, bytes, Mapping)) or not isinstance(rows, Sequence) or \
+            not all(isinstance(r, Mapping) for r in rows):
+        raise ConfigError(f"rows: expected a list of dict rows (joint_metrics, metrics_table), "
+                          f"got {type(rows).__name__}")
+    return list(rows)
+
+
 def to_markdown(rows: Sequence[Mapping[str, Any]]) -> str:
     """A GitHub-flavoured markdown table of the rows (4 significant digits)."""
+    rows = _rows(rows)
     if not rows:
         return ""
     cols = list(rows[0])
@@ -163,6 +173,7 @@ def to_csv(rows: Sequence[Mapping[str, Any]]) -> str:
     import csv
     import io
 
+    rows = _rows(rows)
     if not rows:
         return ""
     buf = io.StringIO()

@@ -522,9 +522,12 @@ class Plant:
             out = np.zeros(nv)
             try:
                 term.fill(0.0, out)
-            except ValueError as e:
+            except (ValueError, TypeError) as e:
                 raise ShapeError(f"disturbance[{i}]: expected values broadcastable to ({nv},), "
-                                 f"got an error: {e}") from e
+                                 f"got an error: {_one_line(e)}") from e
+            except Exception as e:  # a user callable that fails: say so, in the error tree
+                raise ConfigError(f"disturbance[{i}]: d(0) raised {type(e).__name__}: "
+                                  f"{_one_line(e)}") from e
             if not np.all(np.isfinite(out)):
                 raise ConfigError(f"disturbance[{i}]: d(0) is not finite: {out.tolist()}")
             terms.append(term)
@@ -545,9 +548,10 @@ class Plant:
 
     def disturbance_torque(self, t: float) -> np.ndarray:
         """d(t), (nv,) [N m] (zeros without disturbances)."""
+        t = float(val.finite_array("t", t, ()))
         out = np.zeros(self.nv)
         if self._disturbance_kernel is not None:
-            self._disturbance_kernel(float(t), out)
+            self._disturbance_kernel(t, out)
         return out
 
     def saturate(self, tau: ArrayLike) -> np.ndarray:
@@ -581,6 +585,11 @@ class Plant:
         if self.sensors is not None:
             parts.append("sensors")
         return f"Plant({', '.join(parts)})"
+
+
+def _one_line(e: BaseException) -> str:
+    text = " ".join(str(e).split())
+    return text if len(text) <= 160 else text[:157] + "..."
 
 
 def _jsonable(x: Any) -> Any:

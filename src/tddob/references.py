@@ -115,13 +115,20 @@ class Reference:
             ShapeError: nv differs from the robot's.
             ReferenceLimitError: a violation with ``on_violation="error"``.
         """
+        from tddob.robot import Robot
+
+        if not isinstance(robot, Robot):
+            raise ConfigError(f"robot: expected a tddob Robot, got {type(robot).__name__}")
         val.choice("on_violation", on_violation, ("error", "warn", "ignore"))
+        n = val.positive_int("n", n)
+        if n < 2:
+            raise ConfigError(f"n: expected at least 2 grid points, got {n}")
         if robot.nv != self.nv:
             raise ShapeError(f"reference: expected {robot.nv} joints for {robot.name}, "
                              f"got a reference with nv = {self.nv}")
         horizon = t_end if t_end is not None else self._check_horizon()
         horizon = val.nonnegative_scalar("t_end", horizon)
-        t = np.union1d(np.linspace(0.0, horizon, max(int(n), 2)),
+        t = np.union1d(np.linspace(0.0, horizon, n),
                        [x for x in self._key_times() if 0.0 <= x <= horizon])
         q, v, _ = self._evaluate(t)
         lo, hi = robot.position_limits

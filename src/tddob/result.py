@@ -11,6 +11,7 @@ from __future__ import annotations
 import io as _io
 import json
 import math
+import zipfile
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -163,18 +164,41 @@ class Result:
 
     @classmethod
     def load(cls, path: str | Path) -> Result:
-        """Read a Result written by :meth:`save`."""
+        """Read a Result written by :meth:`save`.
+
+        Raises:
+            ConfigError: ``path`` is missing, not a file, or not a complete tddob Result
+                (truncated, corrupt, pickled objects, wrong metadata); the message names
+                the file and what is wrong. Nothing in the file is unpickled.
+        """
+        if not isinstance(path, (str, Path)):
+            raise ConfigError(f"path: expected a file path, got {type(path).__name__}")
         path = Path(path)
         if not path.is_file():
             raise ConfigError(f"path: no such file {str(path)!r}")
-        with np.load(path, allow_pickle=False) as z:
-            if _META_KEY not in z.files:
-                raise ConfigError(f"path: {path.name} is not a tddob Result (no metadata)")
-            header = json.loads(str(z[_META_KEY]))
-            arrays: dict[str, Any] = {name: z[name] if name in z.files else None
-                                      for name in ARRAY_FIELDS}
-        return cls(**arrays, metadata=header["metadata"], success=header["success"],
-                   message=header["message"], diverged_at=header["diverged_at"])
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                if not hasattr(z, "files"):
+                    raise ValueError("a bare .npy array, not an .npz archive")
+                if _META_KEY not in z.files:
+                    raise ValueError("no metadata")
+                header = json.loads(str(z[_META_KEY]))
+                if not isinstance(header, dict) or not {"metadata", "success", "message",
+                                                        "diverged_at"} <= set(header):
+                    raise ValueError("its metadata is not a Result header")
+                arrays: dict[str, Any] = {name: z[name] if name in z.files else None
+                                          for name in ARRAY_FIELDS}
+            diverged_at = header["diverged_at"]
+            if diverged_at is not None:
+                diverged_at = float(diverged_at)
+            return cls(**arrays, metadata=header["metadata"], success=bool(header["success"]),
+                       message=str(header["message"]), diverged_at=diverged_at)
+        except (OSError, EOFError, ValueError, TypeError, KeyError, zipfile.BadZipFile,
+                ConfigError) as e:
+            # json.JSONDecodeError and numpy's pickle refusal are ValueErrors
+            text = " ".join(str(e).split())[:160]
+            raise ConfigError(f"path: {path.name} is not a tddob Result, or not readable "
+                              f"({type(e).__name__}: {text})") from e
 
     def equals(self, other: Result) -> bool:
         """Exact equality of every array (NaN = NaN), the metadata and the flags."""
@@ -200,8 +224,8 @@ class Result:
         Returns:
             The matplotlib Figure.
         """
+        idx = self._joint_indices(joints)
         Figure = _figure_class()
-        idx = list(range(self.nv)) if joints is None else [int(j) for j in joints]
         names = self.joint_names
         fig = Figure(figsize=(12, 2.3 * len(idx) + 0.8), layout="constrained")
         axes = fig.subplots(len(idx), 3, squeeze=False, sharex=True)
@@ -228,6 +252,18 @@ class Result:
         if path is not None:
             _save_figure(fig, path)
         return fig
+
+    def _joint_indices(self, joints: Any) -> list[int]:
+        if joints is None:
+            return list(range(self.nv))
+        items = [joints] if isinstance(joints, (int, np.integer)) else joints
+        if isinstance(items, str) or not hasattr(items, "__iter__"):
+            raise ConfigError(f"joints: expected joint indices, got {joints!r}")
+        items = list(items)
+        if not items or any(isinstance(j, bool) or not isinstance(j, (int, np.integer))
+                            or not 0 <= j < self.nv for j in items):
+            raise ConfigError(f"joints: expected indices in 0..{self.nv - 1}, got {items!r}")
+        return [int(j) for j in items]
 
     def plot_friction(self, path: str | Path | None = None) -> Any:
         """The plant's friction torque per joint at the sampling instants (the paper's Fig. 6)."""

@@ -48,6 +48,15 @@ class Payload:
     com: tuple[float, float, float] = (0.0, 0.0, 0.0)
     inertia: tuple[tuple[float, ...], ...] = ((0.0, 0.0, 0.0),) * 3
 
+    def __post_init__(self) -> None:
+        s = object.__setattr__
+        s(self, "mass", val.positive_scalar("mass", self.mass))
+        if not isinstance(self.frame, str) or not self.frame:
+            raise ConfigError(f"frame: expected a frame name, got {self.frame!r}")
+        s(self, "com", tuple(float(x) for x in val.finite_array("com", self.com, (3,))))
+        I = _psd_inertia(self.inertia)
+        s(self, "inertia", tuple(tuple(float(x) for x in row) for row in I))
+
 
 class Robot:
     """A fixed-base arm loaded from a URDF (use :meth:`from_urdf` or :meth:`from_name`).
@@ -93,7 +102,7 @@ class Robot:
             UnknownNameError: a locked joint that does not exist.
         """
         source = read_urdf(path_or_xml)
-        locked = tuple(locked_joints or ())
+        locked = _names("locked_joints", locked_joints)
         summary = check_urdf(source, locked, package_dirs=package_dirs)
         try:
             full = pin.buildModelFromXML(source.xml)
@@ -111,8 +120,11 @@ class Robot:
         """Load a robot by catalog name (``tddob robots`` lists them)."""
         from tddob import catalog
 
+        if not isinstance(name, str):
+            raise ConfigError(f"name: expected a robot name (str), got {type(name).__name__}")
         e = catalog.entry(name)
-        locked = e.locked_joints if locked_joints is None else tuple(locked_joints)
+        locked = e.locked_joints if locked_joints is None else _names("locked_joints",
+                                                                       locked_joints)
         return cls.from_urdf(e.path(), package_dirs=e.package_dirs(), locked_joints=locked,
                              name=e.name)
 
@@ -191,6 +203,9 @@ class Robot:
 
     def random_coordinates(self, rng: np.random.Generator) -> np.ndarray:
         """Uniform joint coordinates (nv,) inside the limits ([-pi, pi] where unlimited)."""
+        if not isinstance(rng, np.random.Generator):
+            raise ConfigError(f"rng: expected a numpy.random.Generator "
+                              f"(np.random.default_rng(seed)), got {type(rng).__name__}")
         lo, hi = self.position_limits
         lo = np.where(np.isfinite(lo), lo, -np.pi)
         hi = np.where(np.isfinite(hi), hi, np.pi)
@@ -235,11 +250,10 @@ class Robot:
         """
         mass = val.positive_scalar("mass", mass)
         com_arr = val.finite_array("com", com, (3,))
-        I = val.finite_array("inertia", np.zeros((3, 3)) if inertia is None else inertia, (3, 3))
-        if np.min(np.linalg.eigvalsh(0.5 * (I + I.T))) < -1e-12:
-            raise ConfigError(
-                f"inertia: expected a positive semi-definite (3, 3), got {I.tolist()}")
+        I = _psd_inertia(np.zeros((3, 3)) if inertia is None else inertia)
         frame = frame if frame is not None else self.model.frames[len(self.model.frames) - 1].name
+        if not isinstance(frame, str):
+            raise ConfigError(f"frame: expected a frame name (str), got {type(frame).__name__}")
         if not self.model.existFrame(frame):
             names = closest_first(frame, self.frame_names)
             raise UnknownNameError(
@@ -312,6 +326,25 @@ class Robot:
                 raise SingularMassMatrixError(
                     f"{self.source.label}: M(q) is singular at q = "
                     f"{np.round(q, 4).tolist()}{what}: some movable subtree carries no mass")
+
+
+def _psd_inertia(inertia: Any) -> np.ndarray:
+    """A finite (3, 3) positive semi-definite rotational inertia [kg m^2]."""
+    I = val.finite_array("inertia", inertia, (3, 3))
+    if np.min(np.linalg.eigvalsh(0.5 * (I + I.T))) < -1e-12:
+        raise ConfigError(
+            f"inertia: expected a positive semi-definite (3, 3), got {I.tolist()}")
+    return I
+
+
+def _names(name: str, value: Any) -> tuple[str, ...]:
+    """A sequence of names (a bare string is refused: it would be read letter by letter)."""
+    if value is None:
+        return ()
+    if isinstance(value, str) or not isinstance(value, Sequence) or \
+            not all(isinstance(v, str) for v in value):
+        raise ConfigError(f"{name}: expected a list of joint names, got {value!r}"[:200])
+    return tuple(value)
 
 
 def _join(a: str, b: str) -> str:

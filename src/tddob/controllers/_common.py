@@ -31,6 +31,7 @@ __all__ = [
     "check_gains",
     "check_tau_limit",
     "check_cutoff",
+    "check_robot",
     "Mhat_times_diag",
     "eye_like",
     "array_to_list",
@@ -158,6 +159,14 @@ def check_tau_limit(tau_limit: Any, nv: int) -> np.ndarray | None:
         raise ConfigError(f"tau_limit: expected every entry > 0 (inf allowed), got {arr.tolist()}")
     arr.setflags(write=False)
     return arr
+
+
+def check_robot(robot: Any, nv: int) -> None:
+    """An oracle's Robot (duck-typed: this package never imports tddob.robot) with ``nv`` joints."""
+    if not all(hasattr(robot, a) for a in ("model", "nv", "mass_matrix", "nonlinear_effects")):
+        raise ConfigError(f"robot: expected a tddob Robot, got {type(robot).__name__}")
+    if robot.nv != nv:
+        raise ConfigError(f"robot: expected nv={nv}, got {robot!r} with nv={robot.nv}")
 
 
 def check_cutoff(name: str, value: Any, nv: int) -> np.ndarray:

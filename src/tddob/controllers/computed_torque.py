@@ -19,7 +19,7 @@ import numpy as np
 from tddob import _validate as val
 from tddob.controllers import _common as cm
 from tddob.controllers.base import AccelerationInput, Measurement, ReferenceSample
-from tddob.errors import ConfigError, ShapeError
+from tddob.errors import ShapeError
 
 if TYPE_CHECKING:
     from tddob.robot import Robot
@@ -91,8 +91,7 @@ class ComputedTorque:
     name = "ct"
 
     def __init__(self, spec: ComputedTorqueSpec, robot: Robot) -> None:
-        if robot.nv != spec.nv:
-            raise ConfigError(f"robot: expected nv={spec.nv}, got {robot!r} with nv={robot.nv}")
+        cm.check_robot(robot, spec.nv)
         self.spec = spec
         self.nv = spec.nv
         self.robot = robot

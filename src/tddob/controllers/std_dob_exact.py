@@ -22,7 +22,7 @@ from tddob.controllers import _common as cm
 from tddob.controllers.base import Measurement
 from tddob.controllers.std_dob import PAPER_EQ as STD_EQ
 from tddob.controllers.std_dob import STDDOB, _check_std_options, std_dob_gain
-from tddob.errors import ConfigError, ShapeError
+from tddob.errors import ShapeError
 
 if TYPE_CHECKING:
     from tddob.robot import Robot
@@ -82,8 +82,7 @@ class STDDOBExact(STDDOB):
     name = "stddob_exact"
 
     def __init__(self, spec: STDDOBExactSpec, robot: Robot) -> None:
-        if robot.nv != spec.nv:
-            raise ConfigError(f"robot: expected nv={spec.nv}, got {robot!r} with nv={robot.nv}")
+        cm.check_robot(robot, spec.nv)
         self.spec = spec  # type: ignore[assignment]
         self.nv = spec.nv
         self.robot = robot

@@ -157,6 +157,7 @@ def animate(robot: Robot, result: Any, *, fps: float = 30.0, viewer: Any = None,
     Returns:
         A :class:`Playback`; ``.save_html(path)`` writes the page.
     """
+    _check_robot(robot)
     fps = val.positive_scalar("fps", fps)
     repetitions = val.positive_int("repetitions", repetitions)
     if not hasattr(result, "t") or not hasattr(result, "q"):
@@ -173,6 +174,7 @@ def animate(robot: Robot, result: Any, *, fps: float = 30.0, viewer: Any = None,
 
 def pose(robot: Robot, q: Any = None, *, viewer: Any = None, camera: bool = True) -> Playback:
     """A static scene of ``robot`` at configuration ``q`` (nq,) (default: neutral)."""
+    _check_robot(robot)
     q = robot.neutral() if q is None else val.finite_array("q", q, (robot.nq,))
     return _record(robot, q[None, :], np.zeros(1), np.zeros(1, dtype=int), fps=0.0,
                    viewer=viewer, play=False, repetitions=1, camera=camera)
@@ -233,6 +235,13 @@ def set_camera(viewer: Any, position: Sequence[float] | np.ndarray,
                              "viewer.controls.update(); viewer.set_dirty();"]
     if live is not None:
         meshcat.Visualizer(window=live)[cam_path].set_property("position", _to_three(W))
+
+
+def _check_robot(robot: Any) -> None:
+    from tddob.robot import Robot
+
+    if not isinstance(robot, Robot):
+        raise ConfigError(f"robot: expected a tddob Robot, got {type(robot).__name__}")
 
 
 def _to_three(x: np.ndarray) -> list[float]:
