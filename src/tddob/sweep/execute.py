@@ -1,0 +1,321 @@
+"""The worker side of a sweep: build a case's objects, run a batch of cases, make rows.
+
+:func:`run_batch` is what an executor runs (a plain module-level function of plain
+data, so it pickles for a process pool and for Dask). It never raises for a case: a
+case whose parameters are invalid, or whose loop diverges, is a row whose ``status``
+says so (``"error"`` with the reason, ``"diverged"`` with the time). Robots and M̂ are
+cached per process, keyed by their parameters.
+"""
+
+from __future__ import annotations
+
+import math
+import platform
+import time
+import warnings
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from tddob.errors import ConfigError
+from tddob.sweep.cases import canonical_json, flatten_case
+
+__all__ = ["BuiltCase", "build_case", "run_batch", "predict", "ROW_STATUS"]
+
+#: a row's ``status``: "ok" (ran to the end), "diverged" (stopped by the divergence
+#: bounds), "error" (could not be built or run: the message says why)
+ROW_STATUS = ("ok", "diverged", "error")
+_MAX_MESSAGE = 500
+
+_robots: dict[str, Any] = {}
+_mhats: dict[str, np.ndarray] = {}
+
+
+@dataclass
+class BuiltCase:
+    """The objects of one case (what :func:`tddob.simulate` takes)."""
+
+    robot: Any          # the nominal Robot (M̂ comes from it)
+    plant: Any          # Plant (its robot carries the payload, if any)
+    controller: Any
+    reference: Any
+    q0: np.ndarray
+    q_goal: np.ndarray
+    sim_kwargs: dict[str, Any]
+    metric_kwargs: dict[str, Any]
+
+
+def _robot(name: str) -> Any:
+    r = _robots.get(name)
+    if r is None:
+        from pathlib import Path
+
+        from tddob.robot import Robot
+
+        path = Path(name)
+        r = (Robot.from_urdf(path) if path.suffix in (".urdf", ".xml") or path.is_file()
+             else Robot.from_name(name))
+        _robots[name] = r
+    return r
+
+
+def _vec(name: str, value: Any, nv: int) -> Any:
+    """Scalar or length-nv list as given, refused otherwise (validation happens downstream)."""
+    if value is None or isinstance(value, (int, float)) and not isinstance(value, bool):
+        return value
+    arr = np.asarray(value, dtype=float)
+    if arr.shape not in ((), (nv,)):
+        raise ConfigError(f"{name}: expected a scalar or {nv} values, got {arr.shape[0] if arr.ndim == 1 else arr.shape}")  # noqa: E501
+    return arr
+
+
+def _mhat(robot: Any, mhat: Any, scale: Any) -> np.ndarray:
+    from tddob import inertia
+
+    key = canonical_json([robot.name, robot.variant, mhat, scale])
+    cached = _mhats.get(key)
+    if cached is not None:
+        return cached
+    if isinstance(mhat, str):
+        M = inertia.extract(mhat, robot)
+    else:
+        M = inertia.user_matrix(mhat, robot.nv)
+    if scale == "tde_safe":
+        alpha = inertia.tde_safe(robot, M)
+    elif isinstance(scale, str):
+        raise ConfigError(f"mhat_scale: expected a number > 0 or \"tde_safe\", got {scale!r}")
+    else:
+        alpha = scale
+    M = inertia.scaled(M, alpha)
+    _mhats[key] = M
+    return M
+
+
+def _reference(ref: Mapping[str, Any], robot: Any) -> tuple[Any, np.ndarray, np.ndarray]:
+    from tddob import references as R
+
+    nv = robot.nv
+    start = ref.get("q_start")
+    q_start = (robot.coordinates(robot.neutral()) if start is None
+               else np.asarray(_vec("reference.q_start", start, nv), dtype=float) * np.ones(nv))
+    kind = ref["kind"]
+    obj: Any
+    if kind == "sinusoid":
+        obj = R.Sinusoid(q_start, _vec("reference.amplitude", ref["amplitude"], nv),
+                         _vec("reference.freq", ref["freq"], nv))
+        return obj, q_start, q_start
+    goal = ref.get("q_goal")
+    q_goal = (q_start + 0.5 if goal is None
+              else np.asarray(_vec("reference.q_goal", goal, nv), dtype=float) * np.ones(nv))
+    t0 = ref["t0"]
+    if kind == "step":
+        obj = R.Step(q_goal, t0=t0, q_initial=q_start if t0 else None)
+    elif kind == "quintic":
+        obj = R.Quintic(q_start, q_goal, ref["move_time"], t0=t0)
+    else:
+        obj = R.Trapezoidal(q_start, q_goal, _vec("reference.v_max", ref["v_max"], nv),
+                            _vec("reference.a_max", ref["a_max"], nv), t0=t0)
+    return obj, q_start, q_goal
+
+
+def build_case(case: Mapping[str, Any]) -> BuiltCase:
+    """The Plant, controller, reference and simulate() arguments of a normalised case.
+
+    Raises:
+        TddobError (ConfigError, UnknownNameError, ...) / ValueError: invalid parameters.
+    """
+    from tddob.controllers import CONTROLLERS, build
+    from tddob.plant import Friction, Plant, Sensors, SinusoidDisturbance, StepDisturbance
+
+    robot = _robot(case["robot"])
+    nv = robot.nv
+    true_robot = robot
+    pl = case["payload"]
+    if pl is not None:
+        true_robot = robot.with_payload(pl["mass"], pl["frame"], com=pl["com"])
+    name = case["controller"]
+    info = CONTROLLERS.get(name)
+    common = {"nv": nv, "T": case["T"], "Kp": _vec("Kp", case["Kp"], nv),
+              "Kd": _vec("Kd", case["Kd"], nv),
+              "tau_limit": _vec("controller_tau_limit", case["controller_tau_limit"], nv)}
+    params = dict(case["params"])
+    if info is not None and info.needs_robot:
+        # the oracles are given the arm they control, i.e. the true one (with payload)
+        controller = build(name, robot=true_robot, **common, **params)
+    else:
+        controller = build(name, Mhat=_mhat(robot, case["mhat"], case["mhat_scale"]),
+                           **common, **params)
+    fr = case["friction"]
+    friction = None if fr is None else Friction(Fc=_vec("friction.Fc", fr["Fc"], nv),
+                                                Fv=_vec("friction.Fv", fr["Fv"], nv),
+                                                smooth_velocity=fr["smooth_velocity"])
+    nz = case["noise"]
+    sensors = None
+    if nz is not None:
+        sensors = Sensors(position_noise=_vec("noise.position", nz["position"], nv),
+                          velocity_noise=_vec("noise.velocity", nz["velocity"], nv),
+                          acceleration_noise=_vec("noise.acceleration", nz["acceleration"], nv),
+                          counts_per_rev=nz["counts_per_rev"],
+                          velocity="difference" if nz["velocity_from_position"] else "measured")
+    ds = case["disturbance"]
+    dist: Any = None
+    if ds is not None:
+        if ds["kind"] == "step":
+            dist = StepDisturbance(_vec("disturbance.value", ds["value"], nv), t0=ds["t0"])
+        else:
+            dist = SinusoidDisturbance(_vec("disturbance.amplitude", ds["amplitude"], nv),
+                                       _vec("disturbance.freq", ds["freq"], nv),
+                                       _vec("disturbance.phase", ds["phase"], nv),
+                                       _vec("disturbance.offset", ds["offset"], nv))
+    tl = case["tau_limit"]
+    plant = Plant(true_robot, friction=friction,
+                  tau_limit=tl if isinstance(tl, str) or tl is None else _vec("tau_limit", tl, nv),
+                  disturbance=dist, sensors=sensors)
+    reference, q0, q_goal = _reference(case["reference"], robot)
+    substeps = case["substeps"]
+    if substeps == "auto":  # the plant integrated at <= 0.1 ms whatever T is
+        T = float(case["T"])
+        substeps = max(1, math.ceil(T / 1e-4 - 1e-9)) if math.isfinite(T) and T > 0 else 1
+    sim_kwargs = {"T": case["T"], "duration": case["duration"], "q0": q0, "v0": np.zeros(nv),
+                  "substeps": substeps, "integrator": case["integrator"], "seed": case["seed"],
+                  "q_bound": case["q_bound"], "v_bound": case["v_bound"]}
+    return BuiltCase(robot, plant, controller, reference, q0, q_goal, sim_kwargs,
+                     dict(case["metrics"]))
+
+
+def predict(built: BuiltCase) -> dict[str, Any]:
+    """The linear prediction of a case: ``tddob.analysis`` about its start and its goal.
+
+    The plant is linearised (``LinearPlant.from_robot``, gravity linearised, the
+    friction's viscous part; Coulomb friction, saturation and noise have no
+    linearisation) about the initial configuration and about the final reference; the
+    prediction is "stable" when the discrete closed loop is stable about both.
+
+    Returns:
+        ``pred_stable`` (bool or None), ``pred_rho`` (the larger spectral radius),
+        ``pred_growth`` [1/s] (the larger ln(rho)/T), ``pred_note`` ('' or why none).
+    """
+    from tddob.analysis import LinearPlant, linearize, spec_from
+
+    fr = built.plant.friction
+    viscous = 0.0 if fr is None else fr.Fv
+    try:
+        spec = spec_from(built.controller)
+        rho, growth = -math.inf, -math.inf
+        for q in (built.q0, built.q_goal):
+            lp = LinearPlant.from_robot(built.plant.robot, q, viscous=viscous,
+                                        gravity="linearised")
+            lin = linearize(spec, lp)
+            rho, growth = max(rho, lin.rho), max(growth, lin.growth)
+    except Exception as e:  # no prediction is not a failed case
+        return {"pred_stable": None, "pred_rho": math.nan, "pred_growth": math.nan,
+                "pred_note": _message(e)}
+    return {"pred_stable": bool(rho < 1.0), "pred_rho": float(rho), "pred_growth": float(growth),
+            "pred_note": ""}
+
+
+def _message(e: BaseException) -> str:
+    text = f"{type(e).__name__}: {e}".replace("\n", " ")
+    return text if len(text) <= _MAX_MESSAGE else text[: _MAX_MESSAGE - 3] + "..."
+
+
+def _versions() -> dict[str, str]:
+    from tddob.result import package_versions
+
+    v = {f"version.{k}": str(x) for k, x in package_versions().items()}
+    v["version.python"] = platform.python_version()
+    return v
+
+
+def _base_row(case: Mapping[str, Any], cid: str, index: int, sweep: str) -> dict[str, Any]:
+    row: dict[str, Any] = {"case_id": cid, "sweep": sweep, "index": index,
+                           "params_json": canonical_json(case)}
+    row.update(flatten_case(case))
+    return row
+
+
+def _result_row(built: BuiltCase, result: Any) -> dict[str, Any]:
+    from tddob.metrics import joint_metrics
+
+    row: dict[str, Any] = {
+        "status": "ok" if result.success else "diverged",
+        "success": bool(result.success),
+        "diverged_at": math.nan if result.diverged_at is None else float(result.diverged_at),
+        "message": "" if result.success else str(result.message),
+        "steps_done": int(result.metadata.get("steps_done", len(result))),
+    }
+    for j in joint_metrics(result, **built.metric_kwargs):
+        joint = j.pop("joint")
+        for k, v in j.items():
+            row[f"{k}[{joint}]"] = float(v)
+    return row
+
+
+def _simulate_group(built: Sequence[BuiltCase]) -> list[tuple[Any, float]]:
+    """(Result or the exception raised, wall seconds) of cases that share one robot.
+
+    Cases are run one by one with :func:`tddob.simulate` (the batched rollout, when it
+    gives equal results, can replace this loop without changing a row).
+    """
+    from tddob.simulation import simulate
+
+    out: list[tuple[Any, float]] = []
+    for b in built:
+        t0 = time.perf_counter()
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # reference-limit warnings: per case, noise
+                res: Any = simulate(b.plant, b.controller, b.reference, **b.sim_kwargs)
+        except Exception as e:
+            res = e
+        out.append((res, time.perf_counter() - t0))
+    return out
+
+
+def run_batch(cases: Sequence[Mapping[str, Any]], ids: Sequence[str], indices: Sequence[int],
+              *, sweep: str = "sweep", analysis: bool = True) -> list[dict[str, Any]]:
+    """One row per case (same order); never raises for a case (see the module docstring).
+
+    Args:
+        cases: normalised cases (:func:`tddob.sweep.normalise_case`), one robot.
+        ids: their case ids.  indices: their positions in the sweep.
+        sweep: the sweep's name (a column).
+        analysis: add the linear prediction (:func:`predict`) to every row.
+    """
+    versions = _versions()
+    rows: list[dict[str, Any] | None] = [None] * len(cases)
+    built: list[tuple[int, BuiltCase, dict[str, Any], float]] = []
+    for i, case in enumerate(cases):
+        t0 = time.perf_counter()
+        row = _base_row(case, ids[i], indices[i], sweep)
+        try:
+            b = build_case(case)
+        except Exception as e:
+            row.update({"status": "error", "success": False, "diverged_at": math.nan,
+                        "message": _message(e), "steps_done": 0})
+            row.update(_nan_prediction("case not built") if analysis else {})
+            row["wall_time_s"] = time.perf_counter() - t0
+            rows[i] = {**row, **versions}
+            continue
+        built.append((i, b, row, time.perf_counter() - t0))
+    results = _simulate_group([b for _, b, _, _ in built])
+    for (i, b, row, t_build), (res, t_sim) in zip(built, results, strict=True):
+        t0 = time.perf_counter()
+        if isinstance(res, BaseException):
+            row.update({"status": "error", "success": False, "diverged_at": math.nan,
+                        "message": _message(res), "steps_done": 0})
+        else:
+            row.update(_result_row(b, res))
+        if analysis:
+            row.update(predict(b))
+        # build + simulation + metrics and prediction: the only column that varies by run
+        row["wall_time_s"] = t_build + t_sim + time.perf_counter() - t0
+        rows[i] = {**row, **versions}
+    return [r for r in rows if r is not None]
+
+
+def _nan_prediction(note: str) -> dict[str, Any]:
+    return {"pred_stable": None, "pred_rho": math.nan, "pred_growth": math.nan,
+            "pred_note": note}
