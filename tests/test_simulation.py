@@ -347,3 +347,54 @@ def test_bad_controller_output_is_refused(two_link):
     bad.out = np.zeros(3)
     with pytest.raises(SimulationError, match="shape"):
         simulate(Plant(two_link), bad, Step(PAPER_QD), T=1e-3, duration=0.01)
+
+
+@pytest.mark.parametrize(("name", "params", "plant_kw"), [
+    ("stddob", {}, {"friction": Friction(Fc=5.0, Fv=3.0, smooth_velocity=0.5)}),
+    ("stddob", {"K": 2.0, "D": 1.5}, {"disturbance": StepDisturbance(2.0, 0.05)}),
+    ("stddob", {"D": 1.0, "tau_limit": 40.0}, {"tau_limit": 30.0,
+                                               "friction": Friction(Fc=1.0, Fv=1.0)}),
+    ("pd", {"feedforward": True}, {"friction": Friction(Fc=1.0, Fv=1.0, smooth_velocity=0.5)}),
+    ("pd", {"tau_limit": 20.0}, {}),
+])
+def test_fused_loop_equals_generic_loop(two_link, monkeypatch, name, params, plant_kw):
+    """The fused STD DOB / PD loop is the protocol loop up to rounding (1e-12 of each
+    field's scale), decimated logging included."""
+    import tddob.simulation as sim
+    from tddob.controllers import build
+
+    plant = Plant(two_link, **plant_kw)
+    ref = Quintic(PAPER_Q0, PAPER_QD, 0.3)
+    out = {}
+    for fused in (True, False):
+        monkeypatch.setattr(sim, "FUSED", fused)
+        c = build(name, nv=2, Mhat=MHAT, T=1e-3, Kp=100.0, Kd=20.0, **params)
+        out[fused] = simulate(plant, c, ref, T=1e-3, duration=0.6, q0=PAPER_Q0, log_every=3)
+    a, b = out[True], out[False]
+    assert a.metadata["loop"] == "fused" and b.metadata["loop"] == "generic"
+    assert (a.success, a.message, len(a)) == (b.success, b.message, len(b)) == (True,
+                                                                              "completed", 201)
+    for f in ("t", "q", "theta", "v", "a", "tau_cmd", "tau_applied", "q_ref", "v_ref", "a_ref",
+              "friction", "disturbance", "d_hat"):
+        x, y = getattr(a, f), getattr(b, f)
+        if y is None:
+            assert x is None, f
+            continue
+        np.testing.assert_allclose(x, y, rtol=0, atol=1e-12 * max(1.0, np.abs(y).max()),
+                                   err_msg=f)
+
+
+def test_fused_loop_divergence_matches_generic(two_link, monkeypatch):
+    """Divergence found inside a chunk ends the fused run at the same instant, same rows."""
+    import tddob.simulation as sim
+    from tddob.controllers import build
+
+    plant = Plant(two_link)
+    out = {}
+    for fused in (True, False):
+        monkeypatch.setattr(sim, "FUSED", fused)
+        c = build("pd", nv=2, Mhat=MHAT, T=1e-3, Kp=1e6, Kd=1e4)
+        out[fused] = simulate(plant, c, Step(PAPER_QD), T=1e-3, duration=1.0, q0=PAPER_Q0)
+    a, b = out[True], out[False]
+    assert not a.success and (a.message, a.diverged_at, len(a)) == \
+        (b.message, b.diverged_at, len(b))
