@@ -154,6 +154,23 @@ def test_failing_cases_are_rows_with_their_reason() -> None:
     assert bad[0]["status"] == "error" and "no_such_robot" in bad[0]["message"]
 
 
+def test_batched_rollout_rows_equal_one_by_one_rows() -> None:
+    """simulate_batch and simulate agree to rounding (tddob.batch's own contract: 1e-12)."""
+    sw = Sweep.from_dict({"base": {**BASE, "T": 1e-3, "noise": {"position": 1e-4}},
+                          "grid": {"K": [1.0, 2.0, 60.0], "seed": [0, 1]}})
+    args = (list(sw.cases), list(sw.ids), list(range(len(sw))))
+    one = run_batch(*args, batched=False)
+    many = run_batch(*args, batched=True)
+    assert [r["status"] for r in one] == [r["status"] for r in many]
+    assert {r["status"] for r in one} == {"ok", "diverged"}
+    for a, b in zip(one, many, strict=True):
+        assert a["diverged_at"] == b["diverged_at"] or (math.isnan(a["diverged_at"])
+                                                        and math.isnan(b["diverged_at"]))
+        for k, v in a.items():
+            if k.startswith(("rms_error[", "effort[", "peak_torque[")):
+                assert b[k] == pytest.approx(v, rel=1e-9, abs=1e-12), k
+
+
 def test_mixed_column_types_are_stored_as_text() -> None:
     t = rows_to_table([{"Kp": 80.0, "a": 1, "n": None}, {"Kp": "[80.0,81.0]", "a": 2.5,
                                                           "n": None}])
@@ -315,7 +332,9 @@ def test_cli_dry_run_summary_and_one_line_errors(tmp_path: Path) -> None:
     cfg = tmp_path / "s.toml"
     cfg.write_text('[base]\nrobot = "two_link"\nduration = 0.2\n[grid]\nT = [0.001, 0.002]\n')
     assert main(["sweep", str(cfg), "--dry-run", "--json"]) == 0
-    assert main(["sweep", str(cfg), "--store", str(tmp_path / "st"), "--no-progress"]) == 0
+    assert main(["sweep", str(cfg), "--store", str(tmp_path / "st"), "--no-progress",
+                 "--batch-size", "1"]) == 0
+    assert len(SweepStore(tmp_path / "st").part_files()) == 2
     assert main(["sweep", "--summary", str(tmp_path / "st"), "--json"]) == 0
     assert (tmp_path / "st" / "summary" / "stability_regions.png").is_file()
     bad = tmp_path / "bad.toml"

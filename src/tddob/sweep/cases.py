@@ -304,7 +304,8 @@ def expand(base: Mapping[str, Any] | None = None, grid: Mapping[str, Sequence[An
 
 
 # --------------------------------------------------------------------------- sweep
-_SWEEP_KEYS = {"name": "sweep", "description": "", "batch_size": 8, "analysis": True}
+_SWEEP_KEYS = {"name": "sweep", "description": "", "batch_size": 8, "analysis": True,
+               "batched": True}
 
 
 @dataclass(frozen=True)
@@ -318,6 +319,9 @@ class Sweep:
         axes: the grid axes (canonical column names such as ``T``, ``params.K``).
         batch_size: cases per task, and rows per part file of the store (>= 1).
         analysis: predict each case's stability with ``tddob.analysis`` (stored per row).
+        batched: step the compatible cases of a batch together with
+            ``tddob.batch.simulate_batch`` (equal to one-by-one runs to ~1e-15; False runs
+            each case with ``tddob.simulate``, bitwise reproducible whatever the batching).
         description: free text.
         duplicates: how many expanded cases were dropped as duplicates of earlier ones.
     """
@@ -328,6 +332,7 @@ class Sweep:
     axes: tuple[str, ...] = ()
     batch_size: int = 8
     analysis: bool = True
+    batched: bool = True
     description: str = ""
     duplicates: int = field(init=False, default=0)
 
@@ -337,8 +342,9 @@ class Sweep:
         if isinstance(self.batch_size, bool) or not isinstance(self.batch_size, int) \
                 or self.batch_size < 1:
             raise ConfigError(f"batch_size: expected an integer >= 1, got {self.batch_size!r}")
-        if not isinstance(self.analysis, bool):
-            raise ConfigError(f"analysis: expected true or false, got {self.analysis!r}")
+        for flag in ("analysis", "batched"):
+            if not isinstance(getattr(self, flag), bool):
+                raise ConfigError(f"{flag}: expected true or false, got {getattr(self, flag)!r}")
         seen: dict[str, dict[str, Any]] = {}
         for c in self.cases:
             norm = normalise_case(c)
@@ -375,13 +381,14 @@ class Sweep:
         raw = expand(config.get("base"), grid, cases)
         return cls(name=opts["name"], cases=tuple(raw), axes=tuple(grid),
                    batch_size=opts["batch_size"], analysis=opts["analysis"],
-                   description=opts["description"])
+                   batched=opts["batched"], description=opts["description"])
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready summary (not the cases)."""
         return {"name": self.name, "description": self.description, "n_cases": len(self),
                 "axes": list(self.axes), "batch_size": self.batch_size,
-                "analysis": self.analysis, "duplicates": self.duplicates}
+                "analysis": self.analysis, "batched": self.batched,
+                "duplicates": self.duplicates}
 
 
 def _toml_loads(text: str) -> dict[str, Any]:

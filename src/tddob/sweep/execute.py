@@ -253,16 +253,55 @@ def _result_row(built: BuiltCase, result: Any) -> dict[str, Any]:
     return row
 
 
-def _simulate_group(built: Sequence[BuiltCase]) -> list[tuple[Any, float]]:
+def _simulate_group(built: Sequence[BuiltCase], *, batched: bool = True
+                    ) -> list[tuple[Any, float]]:
     """(Result or the exception raised, wall seconds) of cases that share one robot.
 
-    Cases are run one by one with :func:`tddob.simulate` (the batched rollout, when it
-    gives equal results, can replace this loop without changing a row).
+    With ``batched``, cases that share what :func:`tddob.batch.simulate_batch` needs
+    shared (T, duration, substeps, integrator, bounds, the controller's acceleration
+    input) are stepped together (equal to one-by-one :func:`tddob.simulate` to ~1e-15;
+    each case's wall time is the batch's divided by its size). A batch that raises is
+    run again case by case, so one bad case stays one error row. The others, and every
+    case without ``batched``, run one by one.
     """
     from tddob.simulation import simulate
 
-    out: list[tuple[Any, float]] = []
-    for b in built:
+    out: list[tuple[Any, float] | None] = [None] * len(built)
+    simulate_batch: Any = None
+    if batched and len(built) > 1:
+        try:
+            from tddob.batch import simulate_batch
+        except ImportError:  # pragma: no cover - the batched rollout is optional here
+            simulate_batch = None
+    if simulate_batch is not None:
+        groups: dict[tuple[Any, ...], list[int]] = {}
+        for i, b in enumerate(built):
+            k = b.sim_kwargs
+            key = (k["T"], k["duration"], k["substeps"], k["integrator"], k["q_bound"],
+                   k["v_bound"], getattr(b.controller, "acceleration", None))
+            groups.setdefault(key, []).append(i)
+        for idx in groups.values():
+            if len(idx) < 2:
+                continue
+            arms = [built[i] for i in idx]
+            kw = {k: v for k, v in arms[0].sim_kwargs.items() if k not in ("q0", "v0", "seed")}
+            t0 = time.perf_counter()
+            try:
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore")
+                    br = simulate_batch([a.plant for a in arms], [a.controller for a in arms],
+                                        [a.reference for a in arms],
+                                        q0=np.array([a.sim_kwargs["q0"] for a in arms]),
+                                        v0=np.array([a.sim_kwargs["v0"] for a in arms]),
+                                        seeds=[a.sim_kwargs["seed"] for a in arms], **kw)
+            except Exception:
+                continue  # one by one below: the failing case gets its own reason
+            per = (time.perf_counter() - t0) / len(idx)
+            for i, arm in zip(idx, br.results, strict=True):
+                out[i] = (arm, per)
+    for i, b in enumerate(built):
+        if out[i] is not None:
+            continue
         t0 = time.perf_counter()
         try:
             with warnings.catch_warnings():
@@ -270,12 +309,13 @@ def _simulate_group(built: Sequence[BuiltCase]) -> list[tuple[Any, float]]:
                 res: Any = simulate(b.plant, b.controller, b.reference, **b.sim_kwargs)
         except Exception as e:
             res = e
-        out.append((res, time.perf_counter() - t0))
-    return out
+        out[i] = (res, time.perf_counter() - t0)
+    return [o for o in out if o is not None]
 
 
 def run_batch(cases: Sequence[Mapping[str, Any]], ids: Sequence[str], indices: Sequence[int],
-              *, sweep: str = "sweep", analysis: bool = True) -> list[dict[str, Any]]:
+              *, sweep: str = "sweep", analysis: bool = True,
+              batched: bool = True) -> list[dict[str, Any]]:
     """One row per case (same order); never raises for a case (see the module docstring).
 
     Args:
@@ -283,6 +323,7 @@ def run_batch(cases: Sequence[Mapping[str, Any]], ids: Sequence[str], indices: S
         ids: their case ids.  indices: their positions in the sweep.
         sweep: the sweep's name (a column).
         analysis: add the linear prediction (:func:`predict`) to every row.
+        batched: step compatible cases together (:func:`tddob.batch.simulate_batch`).
     """
     versions = _versions()
     rows: list[dict[str, Any] | None] = [None] * len(cases)
@@ -300,7 +341,7 @@ def run_batch(cases: Sequence[Mapping[str, Any]], ids: Sequence[str], indices: S
             rows[i] = {**row, **versions}
             continue
         built.append((i, b, row, time.perf_counter() - t0))
-    results = _simulate_group([b for _, b, _, _ in built])
+    results = _simulate_group([b for _, b, _, _ in built], batched=batched)
     for (i, b, row, t_build), (res, t_sim) in zip(built, results, strict=True):
         t0 = time.perf_counter()
         if isinstance(res, BaseException):

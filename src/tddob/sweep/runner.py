@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import contextlib
+import logging
 import sys
 import time
 from collections.abc import Callable, Iterator
@@ -166,7 +167,7 @@ def run_sweep(sweep: Sweep, store: str | Path | SweepStore, *,
                     batch = queue.pop()
                     fut = ex.submit(run_batch, [sweep.cases[i] for i in batch],
                                     [sweep.ids[i] for i in batch], batch, sweep=sweep.name,
-                                    analysis=sweep.analysis)
+                                    analysis=sweep.analysis, batched=sweep.batched)
                     pending[fut] = batch
                 finished, _ = cf.wait(list(pending), return_when=cf.FIRST_COMPLETED)
                 for fut in sorted(finished, key=lambda f: pending[f][0]):
@@ -232,7 +233,8 @@ def dask_executor(address: str | None = None, *, n_workers: int | None = None,
     with contextlib.ExitStack() as stack:
         if address is None:
             kw: dict[str, Any] = {"n_workers": n_workers or 2, "threads_per_worker": 1,
-                                  "processes": True, "dashboard_address": None}
+                                  "processes": True, "dashboard_address": None,
+                                  "silence_logs": logging.WARNING}
             kw.update(cluster_kwargs)
             cluster = stack.enter_context(distributed.LocalCluster(**kw))
             client = stack.enter_context(distributed.Client(cluster))
