@@ -45,10 +45,10 @@ import pinocchio as pin
 from tddob import _validate as val
 from tddob.controllers.base import Measurement, ReferenceSample
 from tddob.errors import ConfigError, ShapeError, SimulationError
-from tddob.plant import Plant, friction_torque
+from tddob.plant import Plant, sign_or_tanh
 from tddob.references import Reference, new_sample
 from tddob.result import Result, package_versions
-from tddob.simulation import INTEGRATORS, _divergence, _finish, _layout, _spec_dict
+from tddob.simulation import INTEGRATORS, _divergence, _finish, _spec_dict
 
 __all__ = ["simulate_batch", "BatchResult", "model_groups"]
 
@@ -258,25 +258,32 @@ def simulate_batch(plants: Plant | Sequence[Plant], controllers: Any,
     models = [plist[b].robot.model for b in range(nB)]
     arm_data = {int(b): g.data for g in groups for b in g.idx}
     q_neutral = [pin.neutral(m) for m in models] if not vector_space else []
-    Q = np.zeros((nB, nq))
-    V = v_init.copy()
-    for b in range(nB):
-        Q[b] = theta0[b] if vector_space else pin.integrate(models[b], q_neutral[b], theta0[b])
-    Q_init = Q.copy()  # where a diverged arm is parked
-    TH = Q if vector_space else np.stack([pin.difference(models[b], q_neutral[b], Q[b])
+    # One (10, B, nv) block holds every logged (B, nv) array, each C-contiguous (so
+    # its transpose is what abaInParallel takes) and the whole logged in one copy:
+    # theta, v, a, tau_cmd, tau_applied, f, d, q_ref, v_ref, a_ref; a shared reference's
+    # rows are logged once (not B times), and d only when an arm has disturbances.
+    Wk = np.zeros((10, nB, nv))
+    TH, V, A, TC, TA, F, Dd, QR, VR, AR = Wk
+    QV = Wk[:2]
+    V[...] = v_init
+    TH[...] = theta0
+    Q = TH if vector_space else np.stack([pin.integrate(models[b], q_neutral[b], theta0[b])
                                           for b in range(nB)])
-    A = np.zeros((nB, nv))
+    Q_init = Q.copy()  # where a diverged arm is parked
+    absbuf = np.empty_like(QV)
     U = np.zeros((nB, nv))
-    F = np.zeros((nB, nv))
-    Dd = np.zeros((nB, nv))
-    TC = np.zeros((nB, nv))
-    TA = np.zeros((nB, nv))
     TP = np.zeros((nB, nv))  # tau_{k-1} for the accelerometer
-    QR, VR, AR = np.zeros((nB, nv)), np.zeros((nB, nv)), np.zeros((nB, nv))
     ref = ReferenceSample(QR, VR, AR)
     ref_rows = [ReferenceSample(QR[b], VR[b], AR[b]) for b in range(nB)]
     ref_one = new_sample(nv)
-    MQ, MV = np.zeros((nB, nv)), np.zeros((nB, nv))
+    # exact sensors everywhere: the controller reads the state through read-only views
+    exact = not any(p.sensors is not None for p in plist)
+    if exact:
+        MQ, MV = TH.view(), V.view()
+        MQ.flags.writeable = False
+        MV.flags.writeable = False
+    else:
+        MQ, MV = np.zeros((nB, nv)), np.zeros((nB, nv))
     MA = np.zeros((nB, nv)) if acc_mode == "sensor" else None
     meas = Measurement(0.0, MQ, MV, MA)
     meas_rows = [Measurement(0.0, MQ[b], MV[b], None if MA is None else MA[b])
@@ -295,10 +302,13 @@ def simulate_batch(plants: Plant | Sequence[Plant], controllers: Any,
     NLIM = None if LIM is None else -LIM
     h = T / substeps
     tmp = np.empty((nB, nv))
-    width = nq + 9 * nv
-    offsets = _layout(nq, nv)
     n_rows = n // log_every + 1
-    L = np.empty((n_rows, nB, width))
+    n_log = 10 if ref_list is not None else 7 if dist_arms else 6
+    L = np.empty((n_rows, n_log, nB, nv))
+    L_ref = np.zeros((n_rows, 3, nv)) if ref_list is None else None
+    Wlog = Wk[:n_log]
+    ref_w = Wk[7:, 0]
+    L_q = None if vector_space else np.empty((n_rows, nB, nq))
     L_t = np.empty(n_rows)
     L_dh: np.ndarray | None = None
     rows = np.zeros(nB, dtype=np.int64)  # logged rows per arm
@@ -309,7 +319,7 @@ def simulate_batch(plants: Plant | Sequence[Plant], controllers: Any,
     messages = ["completed"] * nB
     steps_done = np.full(nB, n, dtype=np.int64)
     saturated = np.zeros(nB, dtype=np.int64)
-    fast2 = min(q_bound, v_bound) ** 2
+    fast = min(q_bound, v_bound)
 
     if ctrl_list is None:
         controllers.reset(theta0.copy(), v_init.copy())
@@ -334,16 +344,18 @@ def simulate_batch(plants: Plant | Sequence[Plant], controllers: Any,
         for k in range(n + 1):
             t = k * T
             # ----------------------------------------------------- 1. divergence
-            d2 = np.einsum("ij,ij->i", Q, Q)
-            d2 += np.einsum("ij,ij->i", V, V)
-            bad = ~(d2 < fast2)
-            bad &= active
-            if bad.any():
+            # all entries within min(q_bound, v_bound) (False for NaN): every arm is fine
+            np.abs(QV, out=absbuf)
+            if not (absbuf.max() <= fast):
+                bad = ~(np.isfinite(absbuf).all(axis=(0, 2)) & (absbuf[0].max(axis=1) <= q_bound)
+                        & (absbuf[1].max(axis=1) <= v_bound))
+                bad &= active
                 for b in np.flatnonzero(bad).tolist():
                     why = _divergence(TH[b], V[b], Q[b], q_bound, v_bound)
                     if why:
                         active[b] = False
                         n_active -= 1
+                        rows[b] = row
                         diverged_at[b] = t
                         steps_done[b] = k
                         messages[b] = f"diverged at t = {t:.6g} s (step {k}): {why}"
@@ -365,8 +377,9 @@ def simulate_batch(plants: Plant | Sequence[Plant], controllers: Any,
                 for r, rr in zip(rlist, ref_rows, strict=True):
                     r.sample(t, rr)
             meas.t = t
-            copyto(MQ, TH)
-            copyto(MV, V)
+            if not exact:
+                copyto(MQ, TH)
+                copyto(MV, V)
             for b in sensor_arms:  # the first reading is the reset's (as in simulate)
                 if k > 0:
                     sensors[b].read(TH[b], V[b], MQ[b], MV[b])
@@ -415,9 +428,11 @@ def simulate_batch(plants: Plant | Sequence[Plant], controllers: Any,
                 U += Dd
             _aba_all(groups, threads, Q, V, U, A)
             if k == next_log:
-                Lr = L[row]
-                for blk, sl in zip((Q, V, A, TC, TA, QR, VR, AR, F, Dd), offsets, strict=True):
-                    Lr[:, sl] = blk
+                L[row] = Wlog
+                if L_ref is not None:
+                    L_ref[row] = ref_w
+                if L_q is not None:
+                    L_q[row] = Q
                 L_t[row] = t
                 if has_dh:
                     if ctrl_list is None:
@@ -435,7 +450,6 @@ def simulate_batch(plants: Plant | Sequence[Plant], controllers: Any,
                                     L_dh = np.full((n_rows, nB, nv), np.nan)
                                 L_dh[row, b] = dh
                                 dh_seen[b] = True
-                rows[active] = row + 1
                 row += 1
                 next_log += log_every
             if k == n:
@@ -474,16 +488,24 @@ def simulate_batch(plants: Plant | Sequence[Plant], controllers: Any,
     wall = time.perf_counter() - wall
 
     # ------------------------------------------------------------- the Results
-    names = ("q", "v", "a", "tau_cmd", "tau_applied", "q_ref", "v_ref", "a_ref", "friction",
-             "disturbance")
+    rows[active] = row
+    names = ("q", "v", "a", "tau_cmd", "tau_applied", "friction", "disturbance", "q_ref",
+             "v_ref", "a_ref")
     versions = package_versions()
     specs = [_spec_dict(c) for c in clist]
     results = []
     for b in range(nB):
         rb = int(rows[b])
         arrays = {"t": L_t[:rb].copy()}
-        for name, sl in zip(names, offsets, strict=True):
-            arrays[name] = L[:rb, b, sl].copy()
+        for j, name in enumerate(names):
+            if j < n_log:
+                arrays[name] = L[:rb, j, b].copy()
+            elif L_ref is not None and j >= 7:
+                arrays[name] = L_ref[:rb, j - 7].copy()
+            else:
+                arrays[name] = np.zeros((rb, nv))  # no disturbance on any arm
+        if L_q is not None:
+            arrays["q"] = L_q[:rb, b].copy()
         if L_dh is not None and dh_seen[b]:
             arrays["d_hat"] = L_dh[:rb, b].copy()
         msg = messages[b]
@@ -612,7 +634,10 @@ class _BatchFriction:
         if self.none:
             return
         if self.vector:
-            friction_torque(V, self.Fc, self.Fv, smooth_velocity=self.smooth, out=out)
+            sign_or_tanh(V, self.smooth, out)  # the ops of plant._FrictionKernel
+            out *= self.Fc
+            np.multiply(V, self.Fv, out=self.tmp)
+            out += self.tmp
             return
         for b, k in enumerate(self.kernels):
             if k is not None:
