@@ -346,7 +346,7 @@ def test_cli_dry_run_summary_and_one_line_errors(tmp_path: Path) -> None:
 
 
 # ------------------------------------------------------------------------ notebook
-def test_notebook_04_sweep_runs(tmp_path: Path) -> None:
+def test_notebook_04_sweep_runs(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     import nbformat
     from nbclient import NotebookClient
 
@@ -354,9 +354,14 @@ def test_notebook_04_sweep_runs(tmp_path: Path) -> None:
     nb = nbformat.read(path, as_version=4)
     assert all(not c.get("outputs") for c in nb.cells if c.cell_type == "code"), \
         "commit the notebook without outputs"
+    cwd, tmp = tmp_path / "cwd", tmp_path / "tmp"
+    cwd.mkdir()
+    tmp.mkdir()
+    monkeypatch.setenv("TMPDIR", str(tmp))  # the kernel inherits it: mkdtemp lands here
     NotebookClient(nb, timeout=120, kernel_name="python3",
-                   resources={"metadata": {"path": str(tmp_path)}}).execute()
-    assert (tmp_path / "store" / "manifest.json").is_file()
+                   resources={"metadata": {"path": str(cwd)}}).execute()
+    assert len(list(tmp.glob("tddob-sweep-*/store/manifest.json"))) == 1
+    assert not any(cwd.iterdir()), "the notebook must not write into its working folder"
     text = "".join(o.get("text", "") for c in nb.cells for o in c.get("outputs", []))
     assert "agreement" in text
     assert np.isfinite(float(text.split("decisive agreement: ")[1].split()[0]))

@@ -332,8 +332,10 @@ def tde_safe(robot: Robot, Mhat: Any, *, margin: float = 0.1, side: str = "both"
     has radius max(|1 - alpha lambda_max|, |1 - alpha lambda_min|). ``side="both"``
     asks radius <= 1 - margin, i.e. margin / lambda_min <= alpha <= (2 - margin) /
     lambda_max; ``side="upper"`` asks only alpha lambda_max <= 2 - margin (the side whose
-    violation destabilises; the lower side only slows the estimate's convergence). The
-    answer is the upper end, capped at 1.
+    violation destabilises in the fast-sampling limit; a small alpha lambda_min slows the
+    estimate's convergence, and at coarse T the one-sample delay can make that side
+    unstable too: check the loop with ``tddob.analysis``). The answer is the upper end,
+    capped at 1.
 
     Raises:
         ConfigError: no alpha exists (M(q) varies too much over the workspace for one
