@@ -274,17 +274,20 @@ def _fig(nrows: int = 1, ncols: int = 2, size: tuple[float, float] = (10, 3.6)) 
     return fig, fig.subplots(nrows, ncols, squeeze=False)
 
 
-def _save(fig: Any, path: Path) -> Path:
+def _save(fig: Any, path: Path | None) -> Any:
+    """Write ``fig`` to ``path`` atomically and return the path; without a path, the Figure."""
     from tddob.io import atomic_path
 
+    if path is None:
+        return fig
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=110)
     return path
 
 
-def figure_tracking(results: Mapping[str, Any], keys: Sequence[str], title: str, path: Path,
-                    horizon: float = paper.HORIZON) -> Path:
-    """Joint 1 and joint 2: desired vs actual, the paper's layout."""
+def figure_tracking(results: Mapping[str, Any], keys: Sequence[str], title: str,
+                    path: Path | None = None, horizon: float = paper.HORIZON) -> Any:
+    """Joint 1 and joint 2: desired vs actual, the paper's layout (the Figure if no path)."""
     fig, axes = _fig()
     labels = {r.key: r.label for r in paper.RUNS}
     for j in range(2):
@@ -314,7 +317,9 @@ def figure_tracking(results: Mapping[str, Any], keys: Sequence[str], title: str,
     return _save(fig, path)
 
 
-def figure_friction(result: Any, path: Path, horizon: float = paper.HORIZON) -> Path:
+def figure_friction(result: Any, path: Path | None = None,
+                    horizon: float = paper.HORIZON) -> Any:
+    """The paper's Fig. 6 from a run (the Figure if no path)."""
     fig, axes = _fig()
     w = window(result, horizon)
     for j in range(2):
@@ -328,7 +333,9 @@ def figure_friction(result: Any, path: Path, horizon: float = paper.HORIZON) -> 
     return _save(fig, path)
 
 
-def figure_errors(results: Mapping[str, Any], path: Path, horizon: float, title: str) -> Path:
+def figure_errors(results: Mapping[str, Any], path: Path | None = None,
+                  horizon: float = paper.HORIZON, title: str = "Tracking error") -> Any:
+    """|e| of every run on a log scale (the Figure if no path)."""
     fig, axes = _fig(size=(11, 4))
     labels = {r.key: r.label for r in paper.RUNS}
     for j in range(2):
