@@ -6,7 +6,9 @@ the parsed arguments and returning an exit code. Modules are discovered, so addi
 subcommand is adding a file.
 
 Errors from the project's tree are printed as one line, without a traceback, and the
-command exits with status 2.
+command exits with status 2; so are the operating system's (a folder that cannot be
+written, a full disk: ``OSError``) and running out of memory (a run too long for RAM).
+A closed stdout (``tddob ... | head``) ends the command quietly.
 """
 
 from __future__ import annotations
@@ -70,11 +72,29 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return int(args.func(args) or 0)
     except TddobError as e:
-        print(f"tddob: error: {e}", file=sys.stderr)
+        print(f"tddob: error: {_one_line(e)}", file=sys.stderr)
+        return 2
+    except BrokenPipeError:  # the reader went away (| head): stop quietly
+        import os
+
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())  # no second error when Python flushes stdout
+        return 141
+    except OSError as e:
+        where = f": {e.filename}" if getattr(e, "filename", None) else ""
+        print(f"tddob: error: {e.strerror or _one_line(e)}{where}", file=sys.stderr)
+        return 2
+    except MemoryError as e:
+        print(f"tddob: error: out of memory ({_one_line(e) or 'MemoryError'}); shorten the "
+              "run or log less often (--log-every)", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("tddob: interrupted", file=sys.stderr)
         return 130
+
+
+def _one_line(e: BaseException) -> str:
+    return " ".join(str(e).split())
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -65,8 +65,14 @@ def inspect_robot(robot: Any, *, samples: int = 1000, seed: int = 0) -> dict[str
 
 
 def run(args: argparse.Namespace) -> int:
+    from tddob import _validate as val
     from tddob.cli import emit_json
 
+    val.positive_int("--samples", args.samples)
+    if args.seed < 0:
+        from tddob.errors import ConfigError
+
+        raise ConfigError(f"--seed: expected an integer >= 0, got {args.seed}")
     robot = load_robot(args.robot, args.package_dir, args.lock)
     info = inspect_robot(robot, samples=args.samples, seed=args.seed)
     if args.json:

@@ -41,9 +41,11 @@ def register(sub: Any) -> None:
     g = p.add_argument_group("reference")
     g.add_argument("--reference", choices=REFERENCES, default="step")
     g.add_argument("--q-start", type=float, nargs="+", default=None,
-                   help="initial joint coordinates (default: the neutral configuration)")
+                   help="initial joint coordinates (default: the neutral configuration, or "
+                        "the middle of a joint's range where neutral is outside it)")
     g.add_argument("--q-goal", type=float, nargs="+", default=None,
-                   help="goal (step, quintic, trapezoidal); default q-start + 0.5 rad")
+                   help="goal (step, quintic, trapezoidal); default q-start + 0.5 rad "
+                        "(- 0.5 rad where that leaves the range, else the range's middle)")
     g.add_argument("--move-time", type=float, default=1.0, help="quintic move time [s]")
     g.add_argument("--t0", type=float, default=0.0, help="reference start time [s]")
     g.add_argument("--v-max", type=float, nargs="+", default=[1.0], help="trapezoidal [rad/s]")
@@ -73,6 +75,9 @@ def register(sub: Any) -> None:
     g.add_argument("--integrator", choices=("euler", "rk4"), default="euler")
     g.add_argument("--log-every", type=int, default=1)
     g.add_argument("--seed", type=int, default=0)
+    g.add_argument("--check-reference", choices=("error", "warn", "ignore"), default="error",
+                   help="a reference outside the joint position / velocity limits: refuse it "
+                        "(error), or run it anyway (warn, ignore)")
     g.add_argument("--progress", choices=("auto", "on", "off"), default="auto",
                    help="tqdm bar (auto: on for runs of more than 200000 steps)")
     g = p.add_argument_group("output")
@@ -177,12 +182,25 @@ class _InlinePD:
 def _reference(args: argparse.Namespace, robot: Any, nv: int) -> Any:
     from tddob import references as R
 
+    lo, hi = robot.position_limits
     if args.q_start is None:
         q_start = robot.coordinates(robot.neutral())
+        outside = (q_start < lo) | (q_start > hi)
+        with np.errstate(invalid="ignore"):  # unlimited joints (inf - inf) are never outside
+            q_start = np.where(outside, 0.5 * (lo + hi), q_start)
     else:
         q_start = np.asarray(_joint("q-start", args.q_start, nv), dtype=float) * np.ones(nv)
-    q_goal = (q_start + 0.5 if args.q_goal is None
-              else np.asarray(_joint("q-goal", args.q_goal, nv), dtype=float) * np.ones(nv))
+        bad = np.flatnonzero((q_start < lo) | (q_start > hi))
+        if bad.size and args.check_reference == "error":
+            j = int(bad[0])
+            raise ConfigError(f"--q-start: joint {robot.joint_names[j]!r} = {q_start[j]:g} is "
+                              f"outside its limits [{lo[j]:g}, {hi[j]:g}] (--check-reference "
+                              "warn to run it anyway)")
+    if args.q_goal is None:
+        q_goal = np.where(q_start + 0.5 <= hi, q_start + 0.5,
+                          np.where(q_start - 0.5 >= lo, q_start - 0.5, 0.5 * (q_start + hi)))
+    else:
+        q_goal = np.asarray(_joint("q-goal", args.q_goal, nv), dtype=float) * np.ones(nv)
     ref: R.Reference
     if args.reference == "step":
         ref = R.Step(q_goal, t0=args.t0, q_initial=q_start if args.t0 > 0 else None)
@@ -219,7 +237,7 @@ def _plant(args: argparse.Namespace, robot: Any, nv: int) -> Any:
         dist = StepDisturbance(_joint("disturbance-step", args.disturbance_step, nv),
                                t0=args.disturbance_t0)
     sensors = None
-    if (args.position_noise or args.velocity_noise or args.counts_per_rev
+    if (args.position_noise or args.velocity_noise or args.counts_per_rev is not None
             or args.velocity_from_position):
         sensors = Sensors(position_noise=args.position_noise, velocity_noise=args.velocity_noise,
                           counts_per_rev=args.counts_per_rev,
@@ -228,23 +246,37 @@ def _plant(args: argparse.Namespace, robot: Any, nv: int) -> Any:
                  sensors=sensors)
 
 
+def _check_numbers(args: argparse.Namespace) -> None:
+    """The flags' own names in the errors, before anything is built or run."""
+    from tddob import _validate as val
+
+    val.positive_scalar("--T", args.T)
+    val.positive_scalar("--duration", args.duration)
+    val.positive_scalar("--move-time", args.move_time)
+    val.nonnegative_scalar("--t0", args.t0)
+    val.nonnegative_scalar("--disturbance-t0", args.disturbance_t0)
+    if args.smooth_velocity is not None:
+        val.positive_scalar("--smooth-velocity", args.smooth_velocity)
+
+
 def run(args: argparse.Namespace) -> int:
     from tddob import metrics
     from tddob.cli import emit_json
     from tddob.simulation import simulate
 
+    _check_numbers(args)
     robot = _load_robot(args.robot)
     nv = robot.nv
     controller = _controller(args, robot, nv)
     reference, q_start = _reference(args, robot, nv)
     plant = _plant(args, robot, nv)
-    n_steps = int(args.duration / args.T) if args.T > 0 else 0
+    n_steps = int(args.duration / args.T)
     progress = args.progress == "on" or (args.progress == "auto" and n_steps > 200_000
                                          and not args.json)
     result = simulate(plant, controller, reference, T=args.T, duration=args.duration,
                       q0=q_start, v0=np.zeros(nv), substeps=args.substeps,
                       integrator=args.integrator, log_every=args.log_every, seed=args.seed,
-                      progress=progress)
+                      progress=progress, check_reference=args.check_reference)
     out = Path(args.out)
     files = {"result": str(result.save(out / "result.npz")),
              "metadata": str(out / "result.json")}

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -79,19 +80,25 @@ def _load_result(path: Path) -> Any:
             return Result.load(path)
         except ConfigError as e:  # not a saved Result: try a plain npz of t and q
             first = e
-    with np.load(path, allow_pickle=False) as z:
-        if "t" not in z.files or "q" not in z.files:
-            if first is not None:
-                raise first
-            raise ConfigError(f"target: {path} holds no 't' and 'q' arrays "
-                              f"(keys: {sorted(z.files)})")
-        meta: dict[str, Any] = {}
-        if "metadata" in z.files:
-            try:
-                meta = json.loads(str(z["metadata"]))
-            except ValueError:
-                meta = {}
-        return _NpzResult(np.asarray(z["t"]), np.asarray(z["q"]), meta)
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            if not hasattr(z, "files") or "t" not in z.files or "q" not in z.files:
+                if first is not None:
+                    raise first
+                raise ConfigError(f"target: {path} holds no 't' and 'q' arrays")
+            meta: dict[str, Any] = {}
+            if "metadata" in z.files:
+                try:
+                    meta = json.loads(str(z["metadata"]))
+                except ValueError:
+                    meta = {}
+            return _NpzResult(np.asarray(z["t"]), np.asarray(z["q"]), meta)
+    except (OSError, EOFError, ValueError, KeyError, zipfile.BadZipFile) as e:
+        if isinstance(e, ConfigError):
+            raise
+        if first is not None:
+            raise first from e
+        raise ConfigError(f"target: {path} is not a readable .npz ({type(e).__name__})") from e
 
 
 class _NpzResult:
