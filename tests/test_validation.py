@@ -551,6 +551,56 @@ add("viz-animate-reps", "repetitions",
 add("viz-pose-q", "q", lambda: __import__("tddob.viz").viz.pose(robot(), [0.0]))
 add("viz-animate-robot", "robot", lambda: __import__("tddob.viz").viz.animate("two_link", sim()))
 
+# paper / reproduce (refuse before running anything) ----------------------------------
+def _mod(name: str) -> Any:
+    import importlib
+
+    return importlib.import_module(name)
+
+
+add("paper-substeps-T", "T", lambda: _mod("tddob.paper").default_substeps(-1.0))
+add("paper-mhat-which", "mhat", lambda: _mod("tddob.paper").paper_mhat(robot(), "eq25"))
+add("paper-run-T", "T", lambda: _mod("tddob.paper").run_paper(T=NAN))
+add("paper-run-keys", "nope", lambda: _mod("tddob.paper").run_paper(keys=["nope"]))
+add("reproduce-T", "T", lambda: _mod("tddob.reproduce").reproduce("unused-out", T=-1.0))
+add("reproduce-other-T", "other_T",
+    lambda: _mod("tddob.reproduce").reproduce("unused-out", other_T=(NAN,)))
+
+# batched loops (engineer B), gains and compare (engineer L): when present -------------
+def _batch(**kw: Any) -> Any:
+    batch = pytest.importorskip("tddob.batch")
+    args: dict[str, Any] = {"T": 1e-3, "duration": 0.005}
+    args.update(kw)
+    return batch.simulate_batch(args.pop("plants", Plant(robot())), args.pop("ctrls", [pd(), pd()]),
+                                args.pop("refs", Step(QD)), **args)
+
+
+add("batch-T-nan", "T", lambda: _batch(T=NAN))
+add("batch-threads-zero", "threads", lambda: _batch(threads=0))
+add("batch-seeds-negative", "seeds", lambda: _batch(seeds=[-1, 2]))
+add("batch-seeds-length", "seeds", lambda: _batch(seeds=[1]))
+add("batch-size-mismatch", "batch size", lambda: _batch(q0=np.zeros((3, 2))))
+add("batch-substeps-bool", "substeps", lambda: _batch(substeps=True))
+add("batch-plants-type", "plants", lambda: _batch(plants="two_link"))
+add("batch-empty", "B", lambda: _batch(ctrls=[]))
+add("gains-rule-T", "T", lambda: _mod("tddob.gains").gain_rule(robot(), -1.0))
+add("gains-rule-source", "source", lambda: _mod("tddob.gains").gain_rule("two_link", 1e-3),
+    xfail="gains.py (engineer L): gain_rule('two_link', T) raises a bare ValueError "
+    "(could not convert string to float)")
+add("gains-paper-nv-zero", "nv", lambda: _mod("tddob.gains").paper_gains(0),
+    xfail="gains.py (engineer L): paper_gains(0) returns empty gains")
+add("gains-paper-nv-bool", "nv", lambda: _mod("tddob.gains").paper_gains(True),
+    xfail="gains.py (engineer L): paper_gains(True) raises a bare TypeError")
+add("compare-robot", "robot", lambda: _mod("tddob.compare").compare("two_lnk"),
+    error=UnknownNameError)
+add("compare-T", "T", lambda: _mod("tddob.compare").compare("two_link", T=0.0))
+add("compare-moves", "moves", lambda: _mod("tddob.compare").compare("two_link", moves=["zig"]))
+add("compare-payload", "payload", lambda: _mod("tddob.compare").compare("two_link",
+                                                                        payload=INF))
+add("compare-bench-seed", "seed",
+    lambda: _mod("tddob.compare").benchmark_moves(robot(), seed=-1),
+    xfail="compare.py (engineer L): benchmark_moves(seed=-1) raises numpy's bare ValueError")
+
 # catalog ------------------------------------------------------------------------------
 add("catalog-unknown", "robot", lambda: __import__("tddob.catalog").catalog.entry("panda2"),
     error=UnknownNameError)

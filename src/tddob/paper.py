@@ -96,6 +96,7 @@ def steps() -> np.ndarray:
 
 def default_substeps(T: float) -> int:
     """Plant steps per period so that h = T / substeps <= 0.1 ms."""
+    T = val.positive_scalar("T", T)
     return max(1, math.ceil(T / MAX_PLANT_STEP - 1e-9))
 
 
