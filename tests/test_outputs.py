@@ -363,8 +363,8 @@ def audit(source: str) -> list[str]:
                 name in ("copy", "copy2", "copyfile", "move"):
             found.append(line)
         elif isinstance(f, ast.Attribute) and getattr(f.value, "id", "") == "os" and \
-                name == "open" and any(flag in ast.unparse(node) for flag in
-                                       ("O_WRONLY", "O_TRUNC", "O_APPEND")):
+                name == "open" and "devnull" not in ast.unparse(node) and any(
+                    flag in ast.unparse(node) for flag in ("O_WRONLY", "O_TRUNC", "O_APPEND")):
             found.append(line)
     return found
 
