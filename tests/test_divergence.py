@@ -313,16 +313,13 @@ def _batch_and_alone(robot: Robot, mhat: np.ndarray) -> list[tuple[Result, Resul
 def test_batched_rollout_reports_divergence_per_arm(robot: Robot, mhat: np.ndarray) -> None:
     """Arms that diverge stop at their own time (equal to simulate's); the others go on."""
     for (n, kd), (res, alone) in zip(BATCH_SPECS, _batch_and_alone(robot, mhat), strict=True):
-        assert_clean(res, skip=("d_hat",))  # see test_batched_arm_without_an_estimate...
+        assert_clean(res)
         assert res.success == alone.success == (kd < 100), (n, kd)
         assert res.diverged_at == alone.diverged_at, (n, kd)
         assert res.message == alone.message, (n, kd)
 
 
 @pytest.mark.timeout(120)
-@pytest.mark.xfail(strict=False, reason="batch.py (engineer B): a diverged arm's Result has no "
-                   "rows (N=0), where simulate of that arm alone keeps the rows before the "
-                   "divergence")
 def test_batched_diverged_arm_keeps_its_rows_before_the_divergence(robot: Robot,
                                                                    mhat: np.ndarray) -> None:
     for (n, kd), (res, alone) in zip(BATCH_SPECS, _batch_and_alone(robot, mhat), strict=True):
@@ -330,9 +327,6 @@ def test_batched_diverged_arm_keeps_its_rows_before_the_divergence(robot: Robot,
         np.testing.assert_allclose(res.theta, alone.theta, rtol=0, atol=1e-9)
 
 
-@pytest.mark.xfail(strict=False, reason="batch.py (engineer B): in a mixed list of controllers, "
-                   "an arm whose controller has no disturbance estimate (pd, ct) gets an "
-                   "all-NaN d_hat, where simulate of that arm alone gives None")
 def test_batched_arm_without_an_estimate_has_no_d_hat(robot: Robot, mhat: np.ndarray) -> None:
     batch = pytest.importorskip("tddob.batch")
     ctrls = [controller("pd", robot, mhat, Kd=40.0), controller("stddob", robot, mhat, Kd=40.0)]
