@@ -326,6 +326,8 @@ def run_benchmark(*, quick: bool = False, out: str | Path | None = "benchmarks/o
     xs = [n for n in chain_n if n >= 8]
     slope = (_slope([float(n) for n in xs], [robots[f"chain{n}"]["simulate_us"] for n in xs])
              if len(xs) >= 2 else None)
+    slope_aba = (_slope([float(n) for n in xs], [robots[f"chain{n}"]["aba_us"] for n in xs])
+                 if len(xs) >= 2 else None)
     values = {
         "simulate_panda": robots["panda"]["ratio"]["simulate"],
         "controller_7dof": robots["panda"]["ratio"]["step_stddob"],
@@ -345,6 +347,7 @@ def run_benchmark(*, quick: bool = False, out: str | Path | None = "benchmarks/o
         "robot in the same run are the figures to compare (absolute times move with load)",
         "robots": robots, "batch_panda": batch, "import": imports, "long_run": long_run,
         "targets": targets,
+        "context": {"slope_8_64_of_pin_aba": slope_aba},
     }
     if out is not None:
         from tddob.io import write_json
@@ -433,6 +436,9 @@ def format_table(report: dict[str, Any]) -> str:
         lines.append(f"long run (panda, T = 0.1 ms, log_every=100): 60 s / 30 s wall = "
                      f"{lr['time_ratio_60_30']:.2f}, max RSS "
                      f"{lr['runs'][1]['max_rss_mb']:.0f} MB")
+    ctx = report.get("context", {}).get("slope_8_64_of_pin_aba")
+    if ctx is not None:
+        lines.append(f"log-log slope 8..64 links of pin.aba itself: {ctx:.2f}")
     lines.append("")
     lines.append("targets:")
     for t in report["targets"].values():
