@@ -129,11 +129,8 @@ CASES: list[Case] = [
       "--controller", "pdd"),
     c("analyze-Kp-negative", "Kp", "analyze", "two_link", "--controller", "pd", "--Kp", "-1"),
     c("analyze-param-unknown", "bogus", "analyze", "two_link", "--controller", "pd",
-      "--param", "bogus=1", xfail="cli/analyze.py (engineer A): an unknown --param reaches "
-      "LoopSpec as a keyword: TypeError with a traceback"),
-    c("analyze-paper-ignores-Kp", "Kp", "analyze", "two_link", "--Kp", "-1",
-      xfail="cli/analyze.py (engineer A): without --controller (the paper's loops) --Kp, "
-      "--Kd and --param are silently ignored, even invalid ones"),
+      "--param", "bogus=1"),
+    c("analyze-paper-ignores-Kp", "Kp", "analyze", "two_link", "--Kp", "-1"),
     # compare (engineer L)
     c("compare-unknown-robot", "closest first): two_link", "compare", "two_lnk", "--out",
       "{tmp}/c"),

@@ -584,13 +584,9 @@ add("batch-substeps-bool", "substeps", lambda: _batch(substeps=True))
 add("batch-plants-type", "plants", lambda: _batch(plants="two_link"))
 add("batch-empty", "B", lambda: _batch(ctrls=[]))
 add("gains-rule-T", "T", lambda: _mod("tddob.gains").gain_rule(robot(), -1.0))
-add("gains-rule-source", "source", lambda: _mod("tddob.gains").gain_rule("two_link", 1e-3),
-    xfail="gains.py (engineer L): gain_rule('two_link', T) raises a bare ValueError "
-    "(could not convert string to float)")
-add("gains-paper-nv-zero", "nv", lambda: _mod("tddob.gains").paper_gains(0),
-    xfail="gains.py (engineer L): paper_gains(0) returns empty gains")
-add("gains-paper-nv-bool", "nv", lambda: _mod("tddob.gains").paper_gains(True),
-    xfail="gains.py (engineer L): paper_gains(True) raises a bare TypeError")
+add("gains-rule-source", "source", lambda: _mod("tddob.gains").gain_rule("two_link", 1e-3))
+add("gains-paper-nv-zero", "nv", lambda: _mod("tddob.gains").paper_gains(0))
+add("gains-paper-nv-bool", "nv", lambda: _mod("tddob.gains").paper_gains(True))
 add("compare-robot", "robot", lambda: _mod("tddob.compare").compare("two_lnk"),
     error=UnknownNameError)
 add("compare-T", "T", lambda: _mod("tddob.compare").compare("two_link", T=0.0))
@@ -598,8 +594,7 @@ add("compare-moves", "moves", lambda: _mod("tddob.compare").compare("two_link", 
 add("compare-payload", "payload", lambda: _mod("tddob.compare").compare("two_link",
                                                                         payload=INF))
 add("compare-bench-seed", "seed",
-    lambda: _mod("tddob.compare").benchmark_moves(robot(), seed=-1),
-    xfail="compare.py (engineer L): benchmark_moves(seed=-1) raises numpy's bare ValueError")
+    lambda: _mod("tddob.compare").benchmark_moves(robot(), seed=-1))
 
 # catalog ------------------------------------------------------------------------------
 add("catalog-unknown", "robot", lambda: __import__("tddob.catalog").catalog.entry("panda2"),

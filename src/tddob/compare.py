@@ -245,14 +245,25 @@ def plant_substeps(robot: Any, viscous: Any, T: float, *, n: int = 64, seed: int
     return max(1, math.ceil(T * lam / 0.5))
 
 
+def _seed(seed: Any) -> int:
+    """A seed for ``numpy.random.default_rng``: an integer >= 0 (bools refused)."""
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ConfigError(f"seed: expected an integer >= 0, got {seed!r}")
+    return int(seed)
+
+
 def benchmark_moves(robot: Any, *, seed: int = 0, reach: float = 0.25,
                     move_time: float | None = None) -> dict[str, Any]:
     """The start, goal and move time of the benchmark (see the module docstring).
 
     Returns ``{"start", "goal", "move_time", "references": {move: Reference}}``.
+
+    Raises:
+        ConfigError: ``seed`` is not an integer >= 0, or ``reach`` / ``move_time`` invalid.
     """
     from tddob.references import Quintic, Trapezoidal
 
+    seed = _seed(seed)
     reach = val.positive_scalar("reach", reach)
     if reach > 0.5:
         raise ConfigError(f"reach: expected <= 0.5 (the goal must stay inside the limits), "
@@ -370,6 +381,7 @@ def compare(robot_name: str, *, T: float = 1e-3, duration: float | None = None,
     error_bound = val.positive_scalar("error_bound", error_bound)
     hold = val.nonnegative_scalar("hold", hold)
     payload = val.nonnegative_scalar("payload", payload)
+    seed = _seed(seed)
     keys = list(CONTROLLER_KEYS if controllers is None else controllers)
     for k in keys:
         if k not in _CONTROLLERS:

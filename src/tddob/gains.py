@@ -116,7 +116,15 @@ class Gains:
 
 
 def paper_gains(nv: int = 2) -> Gains:
-    """The paper's Kp = 80, Kd = 40 on every joint (omega = sqrt(80), zeta = sqrt(5))."""
+    """The paper's Kp = 80, Kd = 40 on every joint (omega = sqrt(80), zeta = sqrt(5)).
+
+    Args:
+        nv: number of joints, an integer >= 1 (bools refused).
+
+    Raises:
+        ConfigError: ``nv`` is not an integer >= 1.
+    """
+    nv = val.positive_int("nv", nv)
     w = math.sqrt(80.0)
     return Gains(np.full(nv, 80.0), np.full(nv, 40.0), np.full(nv, w),
                  np.full(nv, 40.0 / (2 * w)), law="paper")
@@ -153,7 +161,9 @@ def gain_rule(source: Any, T: float, *, check: int = 0, backoff: float = 0.7,
 
     Args:
         source: a :class:`~tddob.robot.Robot` (gives M̂ by ``extractor``, the effort
-            limits, the workspace), or an (nv, nv) M̂ [kg m^2].
+            limits, the workspace), or an (nv, nv) M̂ [kg m^2]. A catalog name is
+            refused (build the arm with ``Robot.from_name(name)``: the rule depends on
+            its payload and limits, which a name does not pin down).
         T: sampling time [s].
         omega: wanted natural frequency [rad/s], scalar or (nv,); None: as fast as the
             bounds allow.
@@ -240,7 +250,14 @@ def _rule(source: Any, T: float, *, omega: Any = None, zeta: Any = 1.0, N: float
         Mh = val.spd_matrix("Mhat", Mhat, nv)
         tau_max = robot.effort_limits if effort is None else effort
     else:
-        arr = np.asarray(source, dtype=float) if Mhat is None else np.asarray(Mhat, float)
+        if isinstance(source, str):
+            raise ConfigError(f"source: expected a Robot or an (nv, nv) M̂, got the string "
+                              f"{source!r} (use Robot.from_name({source!r}))")
+        try:
+            arr = np.asarray(source if Mhat is None else Mhat, dtype=float)
+        except (TypeError, ValueError):
+            raise ConfigError(f"source: expected a Robot or an (nv, nv) M̂, got "
+                              f"{type(source).__name__}") from None
         if arr.ndim != 2:
             raise ConfigError(f"source: expected a Robot or an (nv, nv) M̂, got shape "
                               f"{arr.shape}")

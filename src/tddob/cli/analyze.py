@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from tddob.errors import ConfigError
+from tddob.errors import ConfigError, UnknownNameError, closest_first
 
 _RANGES: dict[str, tuple[float, float, bool]] = {  # lo, hi, log-spaced
     "T": (1e-4, 2e-2, True), "K": (0.25, 5.0, False), "Kp": (5.0, 400.0, False),
@@ -65,17 +65,50 @@ def register(sub: Any) -> None:
     p.set_defaults(func=run)
 
 
+def _param_names() -> tuple[str, ...]:
+    """The LoopSpec fields ``--param`` may set (the others have their own flags)."""
+    from dataclasses import fields
+
+    from tddob.analysis import LoopSpec
+
+    own = {"controller", "Mhat", "T", "Kp", "Kd", "njoints"}
+    return tuple(f.name for f in fields(LoopSpec) if f.name not in own)
+
+
 def _params(items: list[str]) -> dict[str, Any]:
+    names = _param_names()
     out: dict[str, Any] = {}
     for item in items:
         if "=" not in item:
             raise ConfigError(f"--param: expected K=V, got {item!r}")
         k, text = item.split("=", 1)
+        k = k.strip()
+        if k in ("Kp", "Kd", "T"):
+            raise ConfigError(f"--param: {k} has its own flag (--{k}), got {item!r}")
+        if k not in names:
+            raise UnknownNameError(f"--param: unknown parameter {k!r}; valid parameters "
+                                   f"(closest first): {', '.join(closest_first(k, names))}")
         try:
-            out[k.strip()] = json.loads(text)
+            out[k] = json.loads(text)
         except json.JSONDecodeError:
-            out[k.strip()] = text
+            out[k] = text
     return out
+
+
+def _paper_only_refusals(args: argparse.Namespace) -> None:
+    """The paper's table fixes each loop's M̂, parameters and configurations: refuse the
+    flags it would otherwise ignore (--Kp, --Kd, --T, --viscous, --gravity are honoured)."""
+    given = [flag for flag, on in (
+        ("--param", bool(args.param)), ("--map", bool(args.map)),
+        ("--range", bool(args.range)), ("--q", args.q is not None),
+        ("--mhat", args.mhat != "constant_part"), ("--alpha", args.alpha != 1.0),
+        ("--m", args.m is not None), ("--b", args.b is not None),
+        ("--mhat-scalar", args.mhat_scalar is not None),
+        ("--viscous", len(args.viscous) > 1)) if on]
+    if given:
+        raise ConfigError(f"{', '.join(given)}: the paper's table (no --controller) fixes "
+                          "each loop's M̂, parameters and configurations (one --viscous "
+                          "value); give --controller NAME to analyse your own loop")
 
 
 def _grid(name: str, ranges: dict[str, str], n: int) -> np.ndarray:
@@ -110,15 +143,22 @@ def run(args: argparse.Namespace) -> int:
     out_dir = Path(args.out) if args.out else None
     report: dict[str, Any] = {}
 
+    params = _params(args.param)  # before any work: an unknown name fails at once
     paper = args.paper or (args.robot == "two_link" and args.controller is None)
     if paper:
+        if args.controller is None:
+            _paper_only_refusals(args)
         Ts = args.T or [1e-4, 1e-3, 5e-3]
         grav = args.gravity or "linearised"
-        rows = [r for T in Ts for r in paper_loops(T, gravity=grav,
+        Kp, Kd = _vec(args.Kp), _vec(args.Kd)
+        rows = [r for T in Ts for r in paper_loops(T, gravity=grav, Kp=Kp, Kd=Kd,
                                                    viscous=float(args.viscous[0]))]
         report["paper"] = rows
+        report["paper_gains"] = {"Kp": list(args.Kp), "Kd": list(args.Kd)}
         if not args.json:
-            print("The paper's loops on two_link (Kp=80, Kd=40, M̂ = eq. 24, viscous "
+            gains = (f"Kp={' '.join(f'{x:g}' for x in args.Kp)}, "
+                     f"Kd={' '.join(f'{x:g}' for x in args.Kd)}")
+            print(f"The paper's loops on two_link ({gains}, M̂ = eq. 24, viscous "
                   f"{args.viscous[0]:g} N m s/rad, Coulomb dropped, gravity {grav}):")
             print(f"{'T [ms]':>7} {'figure':<34} {'controller':<17} {'where':<9} "
                   f"{'q':<17} {'rho':>9} {'growth[1/s]':>12} {'f[Hz]':>7}  verdict")
@@ -134,7 +174,6 @@ def run(args: argparse.Namespace) -> int:
             return _finish(report, out_dir, args)
 
     name = args.controller or "pd"
-    params = _params(args.param)
     Ts = args.T or [1e-3]
     grav = args.gravity or "compensated"
     if args.robot is None:
