@@ -29,6 +29,7 @@ __all__ = [
     "transpose_gain",
     "check_Mhat",
     "check_gains",
+    "init_common",
     "check_tau_limit",
     "check_cutoff",
     "check_robot",
@@ -134,6 +135,25 @@ def check_Mhat(Mhat: Any, nv: int) -> np.ndarray:
         out.setflags(write=False)
         return out
     raise ShapeError(f"Mhat: expected shape ({nv}, {nv}) or (B, {nv}, {nv}), got {arr.shape}")
+
+
+def init_common(spec: Any, *, with_Mhat: bool = True) -> int:
+    """Validate and set, in place on a frozen spec, the fields every controller has.
+
+    nv (int >= 1), Mhat (:func:`check_Mhat`, skipped when ``with_Mhat`` is False), T > 0,
+    Kp, Kd (:func:`check_gains`) and tau_limit (:func:`check_tau_limit`). Returns nv.
+    """
+    nv = val.positive_int("nv", spec.nv)
+    Kp, Kd = check_gains(spec.Kp, spec.Kd, nv)
+    s = object.__setattr__
+    s(spec, "nv", nv)
+    if with_Mhat:
+        s(spec, "Mhat", check_Mhat(spec.Mhat, nv))
+    s(spec, "T", val.positive_scalar("T", spec.T))
+    s(spec, "Kp", Kp)
+    s(spec, "Kd", Kd)
+    s(spec, "tau_limit", check_tau_limit(spec.tau_limit, nv))
+    return nv
 
 
 def check_gains(Kp: Any, Kd: Any, nv: int) -> tuple[np.ndarray, np.ndarray]:

@@ -31,7 +31,6 @@ from typing import Any
 
 import numpy as np
 
-from tddob import _validate as val
 from tddob.controllers import _common as cm
 from tddob.controllers.base import AccelerationInput, Measurement, ReferenceSample
 
@@ -90,15 +89,8 @@ class OhnishiDOBSpec:
     name = "dob"
 
     def __post_init__(self) -> None:
-        nv = val.positive_int("nv", self.nv)
-        Kp, Kd = cm.check_gains(self.Kp, self.Kd, nv)
+        nv = cm.init_common(self)
         s = object.__setattr__
-        s(self, "nv", nv)
-        s(self, "Mhat", cm.check_Mhat(self.Mhat, nv))
-        s(self, "T", val.positive_scalar("T", self.T))
-        s(self, "Kp", Kp)
-        s(self, "Kd", Kd)
-        s(self, "tau_limit", cm.check_tau_limit(self.tau_limit, nv))
         s(self, "g", cm.check_cutoff("g", self.g, nv))
 
     def to_dict(self) -> dict[str, Any]:

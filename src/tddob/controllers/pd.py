@@ -17,7 +17,6 @@ from typing import Any
 
 import numpy as np
 
-from tddob import _validate as val
 from tddob.controllers import _common as cm
 from tddob.controllers.base import AccelerationInput, Measurement, ReferenceSample
 from tddob.errors import ConfigError
@@ -76,15 +75,8 @@ class PDSpec:
     name = "pd"
 
     def __post_init__(self) -> None:
-        nv = val.positive_int("nv", self.nv)
-        Kp, Kd = cm.check_gains(self.Kp, self.Kd, nv)
+        cm.init_common(self)
         s = object.__setattr__
-        s(self, "nv", nv)
-        s(self, "Mhat", cm.check_Mhat(self.Mhat, nv))
-        s(self, "T", val.positive_scalar("T", self.T))
-        s(self, "Kp", Kp)
-        s(self, "Kd", Kd)
-        s(self, "tau_limit", cm.check_tau_limit(self.tau_limit, nv))
         if not isinstance(self.feedforward, (bool, np.bool_)):
             raise ConfigError(f"feedforward: expected True or False, got {self.feedforward!r}")
         s(self, "feedforward", bool(self.feedforward))

@@ -115,15 +115,7 @@ class STDDOBSpec:
     name = "stddob"
 
     def __post_init__(self) -> None:
-        nv = val.positive_int("nv", self.nv)
-        Kp, Kd = cm.check_gains(self.Kp, self.Kd, nv)
-        s = object.__setattr__
-        s(self, "nv", nv)
-        s(self, "Mhat", cm.check_Mhat(self.Mhat, nv))
-        s(self, "T", val.positive_scalar("T", self.T))
-        s(self, "Kp", Kp)
-        s(self, "Kd", Kd)
-        s(self, "tau_limit", cm.check_tau_limit(self.tau_limit, nv))
+        nv = cm.init_common(self)
         _check_std_options(self, nv)
 
     def to_dict(self) -> dict[str, Any]:

@@ -155,15 +155,8 @@ class TDDOBSpec:
     name = "tddob"
 
     def __post_init__(self) -> None:
-        nv = val.positive_int("nv", self.nv)
-        Kp, Kd = cm.check_gains(self.Kp, self.Kd, nv)
+        nv = cm.init_common(self)
         s = object.__setattr__
-        s(self, "nv", nv)
-        s(self, "Mhat", cm.check_Mhat(self.Mhat, nv))
-        s(self, "T", val.positive_scalar("T", self.T))
-        s(self, "Kp", Kp)
-        s(self, "Kd", Kd)
-        s(self, "tau_limit", cm.check_tau_limit(self.tau_limit, nv))
         s(self, "accel", val.choice("accel", self.accel, ACCEL_SOURCES))
         s(self, "estimator", val.choice("estimator", self.estimator, ESTIMATORS))
         if self.accel == "ideal" and self.tau_limit is not None:
