@@ -398,3 +398,111 @@ def test_fused_loop_divergence_matches_generic(two_link, monkeypatch):
     a, b = out[True], out[False]
     assert not a.success and (a.message, a.diverged_at, len(a)) == \
         (b.message, b.diverged_at, len(b))
+
+
+# TD DOB "sensor" needs a TDE-safe M̂ to stay stable here: 0.45 * eq. (24) is inside the
+# condition rho(I - M^-1 M̂) < 1 on this short move (tde_safe gives ~0.47).
+SAFE = (0.45 * np.array(MHAT)).tolist()
+
+
+def _sim_both(monkeypatch, plant, name, params, *, substeps, mhat=MHAT, duration=0.6):
+    import tddob.simulation as sim
+    from tddob.controllers import build
+
+    ref = Quintic(PAPER_Q0, PAPER_QD, 0.3)
+    out = {}
+    for fused in (True, False):
+        monkeypatch.setattr(sim, "FUSED", fused)
+        c = build(name, nv=2, Mhat=mhat, T=1e-3, Kp=100.0, Kd=20.0, **params)
+        out[fused] = simulate(plant, c, ref, T=1e-3, duration=duration, q0=PAPER_Q0,
+                              log_every=3, substeps=substeps)
+    return out[True], out[False]
+
+
+def _assert_same(a, b):
+    assert a.metadata["loop"] == "fused" and b.metadata["loop"] == "generic"
+    assert (a.success, a.message, len(a), a.diverged_at) == \
+        (b.success, b.message, len(b), b.diverged_at)
+    assert a.metadata["ideal_loop_saturated_steps"] == b.metadata["ideal_loop_saturated_steps"]
+    assert a.metadata["acceleration"] == b.metadata["acceleration"]
+    for f in ("t", "q", "theta", "v", "a", "tau_cmd", "tau_applied", "q_ref", "v_ref", "a_ref",
+              "friction", "disturbance", "d_hat"):
+        x, y = getattr(a, f), getattr(b, f)
+        if y is None:
+            assert x is None, f
+            continue
+        np.testing.assert_allclose(x, y, rtol=0, atol=1e-12 * max(1.0, np.abs(y).max()),
+                                   err_msg=f)
+
+
+def _ramp(t):
+    return np.array([2.0 if t > 0.05 else 0.0, -1.0 if t > 0.1304 else 0.0])
+
+
+@pytest.mark.parametrize(("name", "params", "plant_kw", "substeps"), [
+    ("pd", {}, {"friction": Friction(Fc=5.0, Fv=3.0)}, 10),
+    ("stddob", {"K": 2.0, "D": 1.5}, {"friction": Friction(Fc=5.0, Fv=3.0),
+                                      "disturbance": _ramp}, 7),
+    ("stddob", {"D": 1.0, "tau_limit": 40.0},
+     {"tau_limit": 30.0, "friction": Friction(Fc=1.0, Fv=1.0, smooth_velocity=0.5)}, 2),
+    ("stddob", {}, {}, 3),
+    ("tddob", {"accel": "sensor"}, {"friction": Friction(Fc=5.0, Fv=3.0)}, 1),
+    ("tddob", {"accel": "sensor"}, {"friction": Friction(Fc=5.0, Fv=3.0)}, 10),
+    ("tddob", {"accel": "sensor", "tau_limit": 25.0},
+     {"tau_limit": 30.0, "friction": Friction(Fc=5.0, Fv=3.0), "disturbance": _ramp}, 2),
+    ("tddob", {"accel": "ideal"}, {"friction": Friction(Fc=5.0, Fv=3.0)}, 1),
+    ("tddob", {"accel": "ideal"}, {"friction": Friction(Fc=5.0, Fv=3.0, smooth_velocity=0.5),
+                                   "disturbance": _ramp}, 5),
+])
+def test_fused_loop_with_substeps_and_td_dob_equals_generic(two_link, monkeypatch, name, params,
+                                                            plant_kw, substeps):
+    """Sub-steps > 1 (torque held, friction and disturbance re-evaluated per sub-step) and
+    TD DOB "sensor" / "ideal" in the fused loop: the protocol loop up to rounding."""
+    mhat = SAFE if params.get("accel") == "sensor" else MHAT
+    a, b = _sim_both(monkeypatch, Plant(two_link, **plant_kw), name, params,
+                     substeps=substeps, mhat=mhat)
+    assert a.success and len(a) == 201
+    _assert_same(a, b)
+
+
+def test_fused_ideal_loop_saturation_is_counted_like_generic(two_link, monkeypatch):
+    """The plant's torque limit clips the ideal loop's torque: same count, message, rows."""
+    a, b = _sim_both(monkeypatch, Plant(two_link, tau_limit=20.0,
+                                        friction=Friction(Fc=5.0, Fv=3.0)),
+                     "tddob", {"accel": "ideal"}, substeps=4)
+    assert a.metadata["ideal_loop_saturated_steps"] > 0
+    _assert_same(a, b)
+
+
+@pytest.mark.parametrize(("name", "params", "mhat", "gains", "substeps"), [
+    # 4 x eq. (24) is far outside the TDE condition: a fast, deterministic blow-up
+    ("tddob", {"accel": "sensor"}, 4.0 * np.array(MHAT), (100.0, 20.0), 1),
+    ("tddob", {"accel": "sensor"}, 4.0 * np.array(MHAT), (100.0, 20.0), 10),
+    ("pd", {}, MHAT, (1e6, 1e4), 10),
+])
+def test_fused_divergence_with_td_dob_and_substeps_matches_generic(two_link, monkeypatch, name,
+                                                                    params, mhat, gains,
+                                                                    substeps):
+    """A divergence inside a chunk ends the fused run at the generic loop's instant."""
+    import tddob.simulation as sim
+    from tddob.controllers import build
+
+    plant = Plant(two_link, friction=Friction(Fc=5.0, Fv=3.0))
+    out = {}
+    for fused in (True, False):
+        monkeypatch.setattr(sim, "FUSED", fused)
+        c = build(name, nv=2, Mhat=mhat, T=1e-3, Kp=gains[0], Kd=gains[1], **params)
+        out[fused] = simulate(plant, c, Step(PAPER_QD), T=1e-3, duration=1.0, q0=PAPER_Q0,
+                              substeps=substeps)
+    a, b = out[True], out[False]
+    assert a.metadata["loop"] == "fused" and b.metadata["loop"] == "generic"
+    assert not a.success and 0 < len(a) < 1000
+    assert (a.message, a.diverged_at, len(a)) == (b.message, b.diverged_at, len(b))
+
+
+def test_controller_built_for_another_T_is_refused(two_link):
+    from tddob.controllers import build
+
+    c = build("stddob", nv=2, Mhat=MHAT, T=2e-3, Kp=100.0, Kd=20.0)
+    with pytest.raises(ConfigError, match=r"T: .*2 ms|T: .*0\.002"):
+        simulate(Plant(two_link), c, Step(PAPER_QD), T=1e-3, duration=0.01)

@@ -56,11 +56,31 @@ from tddob.plant import Plant
 from tddob.references import Reference, new_sample
 from tddob.result import Result, package_versions
 
-__all__ = ["simulate", "solve_ideal_loop", "INTEGRATORS"]
+__all__ = ["simulate", "solve_ideal_loop", "INTEGRATORS", "CHECK_REFERENCE",
+           "check_controller_T"]
 
 log = logging.getLogger(__name__)
 
 INTEGRATORS = ("euler", "rk4")
+CHECK_REFERENCE = ("warn", "error", "ignore")
+
+
+def check_controller_T(controller: Any, T: float, name: str = "controller") -> None:
+    """Refuse a controller whose ``spec.T`` differs from the loop's sampling time ``T``.
+
+    A law built for another T (gains discretised for it, filter coefficients, the
+    delay of tau(t - T)) would run silently at the wrong rate. Controllers without a
+    numeric ``spec.T`` are not checked.
+
+    Raises:
+        ConfigError: ``spec.T`` and ``T`` differ by more than 1e-9 relative.
+    """
+    Tc = getattr(getattr(controller, "spec", None), "T", None)
+    if isinstance(Tc, bool) or not isinstance(Tc, (int, float, np.floating, np.integer)):
+        return
+    if not math.isclose(float(Tc), T, rel_tol=1e-9, abs_tol=0.0):
+        raise ConfigError(f"T: expected the sampling time the controller was built for, "
+                          f"{name}.spec.T = {float(Tc):g} s, got T = {T:g} s")
 
 
 def solve_ideal_loop(M: np.ndarray, G: np.ndarray, tau0: np.ndarray, h: np.ndarray,
@@ -160,6 +180,8 @@ def simulate(plant: Plant, controller: Controller, reference: Reference, *, T: f
     elif isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ConfigError(f"seed: expected an integer >= 0 or None, got {seed!r}")
     seed = int(seed)
+    check_reference = val.choice("check_reference", check_reference, CHECK_REFERENCE)
+    check_controller_T(controller, T)
     reference.check(robot, t_end=n * T, on_violation=check_reference)
 
     ref0 = new_sample(nv)
@@ -184,7 +206,8 @@ def simulate(plant: Plant, controller: Controller, reference: Reference, *, T: f
     if _fusable(plant, controller, substeps, integrator):
         return _simulate_fused(plant, controller, reference, T=T, n=n, theta0=theta0,
                                v_init=v_init, log_every=log_every, q_bound=q_bound,
-                               v_bound=v_bound, progress=progress, run=run)
+                               v_bound=v_bound, progress=progress, run=run,
+                               substeps=substeps)
 
     # ------------------------------------------------------------------- buffers
     # One packed row holds everything that is logged per instant, so that logging is
@@ -241,7 +264,8 @@ def simulate(plant: Plant, controller: Controller, reference: Reference, *, T: f
     # implies every bound holds (continuous joints store cos, sin in q, whose theta is
     # within +-pi anyway); it is False for NaN / inf. Only when it fails is the exact
     # test run.
-    fast2 = min(q_bound, v_bound) ** 2
+    bound = min(q_bound, v_bound)
+    fast2 = bound * bound  # a float product: inf above ~1.3e154 (** would raise)
     saturated_ideal = 0
     row = 0
     next_log = 0
@@ -514,95 +538,185 @@ FUSED = True
 _CHUNK = 256  # sampling instants per chunk of the fused loop
 
 # Row layout of the fused loop, in blocks of nv (joint coordinates; nq == nv there). S is
-# the STD DOB's accumulator s = tau_applied + D v (its s(t - T) of the next instant).
-_QR, _VR, _AR, _D, _Q, _V, _SG, _A, _CMD, _F, _U, _APP, _S = range(13)
-_NB = 13
-# The control input of row k is the contiguous stretch from block _S of row k-1 to block
-# _SG of row k (8 blocks); its outputs are blocks _CMD.._S of row k.
-_N_IN = 1 + _SG + 1
+# the accumulator s(t - T) of the next instant: tau_applied + D v for the STD DOB,
+# tau_applied for the TD DOB (its tau(t - T)). AM is the accelerometer's a_k^- (TD DOB
+# "sensor"), UM the torque ABA sees for it (tau(t - T) - f + d); T0, R, RH, AX are the
+# "ideal" loop's tau0, tau0 - f + d, tau0 - h - f + d and solution a; H is the TD DOB's
+# disturbance estimate. S is the last block, so the control input of row k (from block S
+# of row k-1 to a block of row k) is one contiguous stretch.
+(_QR, _VR, _AR, _D, _Q, _V, _SG, _AM, _A, _UM, _T0, _R, _RH, _AX, _H, _CMD, _F, _U, _APP,
+ _S) = range(20)
+_NB = 20
+_PREV = -1  # block S of the previous row, in a gain's input stretch
+# Sub-step scratch (one buffer per run): the held torque, d(t + j h), two ping-pong
+# states with their sign and acceleration blocks, and the torque ABA sees.
+_XAPP, _XD, _XQ1, _XV1, _XSG1, _XA1, _XQ2, _XV2, _XSG2, _XA2, _XU = range(11)
+_SLOT_BLOCK = {"q_d": _QR, "v_d": _VR, "a_d": _AR, "q": _Q, "v": _V, "a": _AM,
+               "s_prev": _PREV, "tau_prev": _PREV}
+
+
+def _fused_mode(controller: Any) -> str | None:
+    """Which fused law a controller has ("pd", "stddob", "tddob_sensor", "tddob_ideal")."""
+    from tddob.controllers.pd import PD
+    from tddob.controllers.std_dob import STDDOB
+    from tddob.controllers.td_dob import TDDOB
+
+    kind = type(controller)
+    if kind not in (PD, STDDOB, TDDOB) or np.ndim(controller.spec.Mhat) != 2:
+        return None
+    if kind is PD:
+        return "pd"
+    if kind is STDDOB:
+        return "stddob"
+    accel = controller.spec.accel
+    return f"tddob_{accel}" if accel in ("sensor", "ideal") else None
 
 
 def _fusable(plant: Plant, controller: Any, substeps: int, integrator: str) -> bool:
     """True when the run can take the fused loop (see :func:`_simulate_fused`)."""
-    from tddob.controllers.pd import PD
-    from tddob.controllers.std_dob import STDDOB
-
     fr = plant.friction
-    return (FUSED and type(controller) in (STDDOB, PD)
-            and np.ndim(controller.spec.Mhat) == 2
+    return (FUSED and _fused_mode(controller) is not None
             and plant.sensors is None and plant.robot.nq == plant.robot.nv
-            and substeps == 1 and integrator == "euler"
-            and (fr is None or fr.stribeck is None))
+            and integrator == "euler" and (fr is None or fr.stribeck is None))
 
 
-def _fused_gain(controller: Any, plant: Plant) -> tuple[np.ndarray, np.ndarray, bool]:
-    """The (5 nv, 8 nv) matrix of the fused step, D (nv,), and whether d_hat is logged.
+class _GainBuilder:
+    """A matrix from an input stretch (block S of row k-1 .. block ``in_end`` of row k)
+    to the output blocks ``out_start .. out_end`` of row k."""
 
-    Outputs [tau_cmd, f, u, tau_applied, s] of row k from the input stretch
-    [s(k-1), qr, vr, ar, d, q, v, sg] (row k). The control law comes from the controller's
-    own pure gain function (``std_dob_gain`` / ``pd_gain``: the matrix its ``step``
-    applies); friction f = Fc sg + Fv v, u = tau - f + d and s = tau + D v are linear too.
+    def __init__(self, nv: int, in_end: int, out_start: int, out_end: int) -> None:
+        self.nv, self.out_start = nv, out_start
+        self.G = np.zeros(((out_end - out_start + 1) * nv, (in_end + 2) * nv))
+
+    def add(self, out_blk: int, in_blk: int, M: np.ndarray) -> None:
+        nv = self.nv
+        r = (out_blk - self.out_start) * nv
+        c = (1 + in_blk) * nv  # _PREV = -1 -> columns 0 .. nv
+        self.G[r:r + nv, c:c + nv] += M
+
+    def law(self, out_blk: int, Gc: np.ndarray, slots: tuple[str, ...] | list[str],
+            rows: slice | None = None) -> None:
+        """Add a controller gain Gc (rows of it) laid out as ``slots``."""
+        nv = self.nv
+        Gr = Gc if rows is None else Gc[rows]
+        for i, slot in enumerate(slots):
+            self.add(out_blk, _SLOT_BLOCK[slot], Gr[:, i * nv:(i + 1) * nv])
+
+    def friction(self, out_blk: int, fk: Any, sign: float) -> None:
+        if fk is not None:
+            self.add(out_blk, _V, sign * np.diag(fk.Fv))
+            self.add(out_blk, _SG, sign * np.diag(fk.Fc))
+
+    def matrix(self) -> np.ndarray:
+        return np.ascontiguousarray(self.G)
+
+
+def _fused_gains(controller: Any, plant: Plant, mode: str, clip: bool
+                 ) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    """The matrices of the fused step (from the controller's own pure gain functions,
+    ``pd_gain`` / ``std_dob_gain`` / ``td_dob_gain``: the matrices its ``step`` applies;
+    friction f = Fc sg + Fv v, u = tau - f + d and s = tau + D v are linear too) and D.
+
+    Keys: ``"ctrl"`` (input up to SG, or AM for "tddob_sensor", or AX for "tddob_ideal";
+    outputs CMD..S, or H..S for the TD DOB; only up to F when ``clip``), ``"um"``
+    ("tddob_sensor": UM = tau(t - T) - f + d), ``"t0"`` ("tddob_ideal": [T0, R]).
     """
-    from tddob.controllers.pd import PD, pd_gain
+    from tddob.controllers.pd import pd_gain
+    from tddob.controllers.std_dob import SLOTS as STD_SLOTS
     from tddob.controllers.std_dob import std_dob_gain
+    from tddob.controllers.td_dob import SLOTS as TD_SLOTS
+    from tddob.controllers.td_dob import td_dob_gain
 
     nv = controller.nv
     sp = controller.spec
+    fk = plant._friction_kernel
     I = np.eye(nv)
-
-    def col(block: int) -> slice:  # a block of row k in the input stretch
-        return slice((1 + block) * nv, (2 + block) * nv)
-
-    tau = np.zeros((nv, _N_IN * nv))
     D = np.zeros(nv)
-    if type(controller) is PD:
+    out: dict[str, np.ndarray] = {}
+    td = mode.startswith("tddob")
+    in_end = {"pd": _SG, "stddob": _SG, "tddob_sensor": _AM, "tddob_ideal": _AX}[mode]
+    g = _GainBuilder(nv, in_end, _H if td else _CMD, _F if clip else _S)
+    tau: list[tuple[int, np.ndarray]] = []  # tau = sum of M x[block]
+    if mode == "pd":
         Gc = pd_gain(sp.Mhat, sp.Kp, sp.Kd, sp.feedforward)
         slots = ["q_d", "v_d", "q", "v"] + (["a_d"] if sp.feedforward else [])
-        logs_dh = False
-    else:
+        tau = [(_SLOT_BLOCK[s], Gc[:, i * nv:(i + 1) * nv]) for i, s in enumerate(slots)]
+    elif mode == "stddob":
         Gc = std_dob_gain(sp.Mhat, sp.Kp, sp.Kd, sp.K, sp.D, sp.K_side)
-        slots = ["q_d", "v_d", "q", "v", "s_prev"]
-        logs_dh = True
+        tau = [(_SLOT_BLOCK[s], Gc[:, i * nv:(i + 1) * nv]) for i, s in enumerate(STD_SLOTS)]
         D = np.array(sp.D, dtype=float)
-    where = {"q_d": col(_QR), "v_d": col(_VR), "a_d": col(_AR), "q": col(_Q), "v": col(_V),
-             "s_prev": slice(0, nv)}
-    for i, slot in enumerate(slots):
-        tau[:, where[slot]] += Gc[:, i * nv:(i + 1) * nv]
-    fk = plant._friction_kernel
-    f = np.zeros_like(tau)
-    if fk is not None:
-        f[:, col(_V)] = np.diag(fk.Fv)
-        f[:, col(_SG)] = np.diag(fk.Fc)
-    d = np.zeros_like(tau)
-    d[:, col(_D)] = I
-    s = tau.copy()
-    s[:, col(_V)] += np.diag(D)
-    return np.ascontiguousarray(np.vstack([tau, f, tau - f + d, tau, s])), D, logs_dh
+    elif mode == "tddob_sensor":
+        Gc = td_dob_gain(sp.Mhat, sp.Kp, sp.Kd, sp.T, "sensor")
+        sl = TD_SLOTS["sensor"]
+        tau = [(_SLOT_BLOCK[s], Gc[:nv, i * nv:(i + 1) * nv]) for i, s in enumerate(sl)]
+        g.law(_H, Gc, sl, slice(nv, 2 * nv))
+        um = _GainBuilder(nv, _SG, _UM, _UM)
+        um.add(_UM, _PREV, I)
+        um.friction(_UM, fk, -1.0)
+        um.add(_UM, _D, I)
+        out["um"] = um.matrix()
+    else:  # tddob_ideal: tau = T0 - G AX, with G = M̂ (the controller's ideal_gain)
+        Gc = td_dob_gain(sp.Mhat, sp.Kp, sp.Kd, sp.T, "ideal")
+        t0 = _GainBuilder(nv, _SG, _T0, _R)
+        t0.law(_T0, Gc, TD_SLOTS["ideal"])
+        t0.law(_R, Gc, TD_SLOTS["ideal"])
+        t0.friction(_R, fk, -1.0)
+        t0.add(_R, _D, I)
+        out["t0"] = t0.matrix()
+        Gi = np.asarray(controller.ideal_gain, dtype=float)
+        tau = [(_T0, I), (_AX, -Gi)]
+        # H = tau_applied - M̂ Ū = tau - tau0 + tau(t - T)
+        g.add(_H, _AX, -Gi)
+        g.add(_H, _PREV, I)
+    for blk, M in tau:
+        g.add(_CMD, blk, M)
+    g.friction(_F, fk, 1.0)
+    if not clip:
+        for blk, M in tau:
+            g.add(_U, blk, M)
+            g.add(_APP, blk, M)
+            g.add(_S, blk, M)
+        g.friction(_U, fk, -1.0)
+        g.add(_U, _D, I)
+        g.add(_S, _V, np.diag(D))
+    out["ctrl"] = g.matrix()
+    return out, D
 
 
 def _simulate_fused(plant: Plant, controller: Any, reference: Reference, *, T: float, n: int,
                     theta0: np.ndarray, v_init: np.ndarray, log_every: int, q_bound: float,
-                    v_bound: float, progress: bool, run: dict[str, Any]) -> Result:
-    """The same loop as :func:`simulate` for the registry's STD DOB and PD (one arm,
-    exact sensors, nq == nv, Euler, one sub-step, Coulomb + viscous friction).
+                    v_bound: float, progress: bool, run: dict[str, Any],
+                    substeps: int = 1) -> Result:
+    """The same loop as :func:`simulate` for the registry's PD, STD DOB and TD DOB
+    (``accel="sensor"`` or ``"ideal"``): one arm, exact sensors, nq == nv, Euler, any
+    number of sub-steps, Coulomb + viscous friction.
 
     Every sampling instant is one row of a chunk buffer (layout ``_QR.._S``); the step is
     the friction sign, one matrix-vector product for (tau_cmd, f, u, tau_applied, s) (the
-    controller's own gain matrix, :func:`_fused_gain`), ``pin.aba``, and one product for
-    the semi-implicit Euler update (q, v) <- (q + h v + h^2 a, v + h a) written into the
-    next row. The reference and the disturbance are evaluated per chunk; the divergence
-    test runs per chunk on all its rows (rows after the first bad one are discarded, so
-    the Result is the generic loop's). The controller object is reset (which validates
-    q0, v0) but not stepped: after the run it is in its reset state.
+    controller's own gain matrix, :func:`_fused_gains`), ``pin.aba``, and one product for
+    the semi-implicit Euler update (q, v) <- (q + h v + h^2 a, v + h a), written into the
+    next row (or, with sub-steps, into the sub-step scratch, whose steps are: sign, one
+    product for u = tau_applied - f + d, ``pin.aba``, the Euler product). TD DOB "sensor"
+    adds one product and ``pin.aba`` for the accelerometer's a_k^- (under tau(t - T));
+    "ideal" solves (M + M̂) a = tau0 - h - f + d with ``pin.crba``,
+    ``pin.nonLinearEffects`` and LAPACK ``dposv`` (Cholesky, upper triangle of M).
+    The reference and the disturbance are evaluated per chunk; the divergence test runs
+    per chunk on all its rows (rows after the first bad one are discarded, so the Result
+    is the generic loop's). The controller object is reset (which validates q0, v0) but
+    not stepped: after the run it is in its reset state.
     Equal to the generic loop up to rounding (the tests compare the two).
     """
     robot = plant.robot
     nv = robot.nv
     model = robot.model
     data = model.createData()
+    mode = _fused_mode(controller)
+    assert mode is not None
+    td = mode.startswith("tddob")
+    ideal = mode == "tddob_ideal"
+    sensor = mode == "tddob_sensor"
+    acc_mode = getattr(controller, "acceleration", None)
     controller.reset(theta0.copy(), v_init.copy())
-    Gf, D, logs_dh = _fused_gain(controller, plant)
-    damped = bool(np.any(D > 0))
     W = _NB * nv
     fk = plant._friction_kernel
     smooth = None if fk is None else fk.smooth
@@ -611,21 +725,30 @@ def _simulate_fused(plant: Plant, controller: Any, reference: Reference, *, T: f
     lim_c = controller.spec.tau_limit
     clip = lim_p is not None or lim_c is not None
     lim_a = neg_a = lim_c_ = neg_c = None
-    if clip:  # only tau_cmd and f from the product; saturate, then u and s
-        Gf = np.ascontiguousarray(Gf[:2 * nv])
+    if clip:  # only (H,) tau_cmd and f from the product; saturate, then u and s
         lim_a = (lim_c if lim_p is None else lim_p if lim_c is None
                  else np.minimum(lim_p, lim_c))
         neg_a = -lim_a
         if lim_c is not None:
             lim_c_, neg_c = lim_c, -lim_c
-    h = T
-    P = np.zeros((2 * nv, 4 * nv))  # [q, v, sg, a] -> [q + h v + h^2 a, v + h a]
+    gains, D = _fused_gains(controller, plant, mode, clip)
+    Gf = gains["ctrl"]
+    damped = bool(np.any(D > 0))
+    S = substeps
+    h = T / S
     I = np.eye(nv)
-    P[:nv, :nv] = I
-    P[:nv, nv:2 * nv] = h * I
-    P[:nv, 3 * nv:] = (h * h) * I
-    P[nv:, nv:2 * nv] = I
-    P[nv:, 3 * nv:] = h * I
+
+    def euler_matrix(nin: int, a_col: int) -> np.ndarray:
+        # [q, v, ..., a] (nin blocks, a at block a_col) -> [q + h v + h^2 a, v + h a]
+        P = np.zeros((2 * nv, nin * nv))
+        P[:nv, :nv] = I
+        P[:nv, nv:2 * nv] = h * I
+        P[:nv, a_col * nv:(a_col + 1) * nv] = (h * h) * I
+        P[nv:, nv:2 * nv] = I
+        P[nv:, a_col * nv:(a_col + 1) * nv] = h * I
+        return P
+
+    P = euler_matrix(_A - _Q + 1, _A - _Q)  # row blocks Q, V, SG, AM, A
 
     R = min(_CHUNK, n + 1)
     C = np.zeros((R + 2, W))  # row 0: the previous instant; rows 1..R: this chunk
@@ -634,23 +757,56 @@ def _simulate_fused(plant: Plant, controller: Any, reference: Reference, *, T: f
     def b(i: int, blk: int, nb: int = 1) -> np.ndarray:
         return flat[i * W + blk * nv: i * W + (blk + nb) * nv]
 
-    full_rows, fast_rows = [], []
+    def stretch(i: int, end: int) -> np.ndarray:  # block S of row i-1 .. block end of row i
+        return flat[(i - 1) * W + _S * nv: i * W + (end + 1) * nv]
+
+    # sub-step scratch and its two ping-pong phases
+    X = np.zeros(11 * nv)
+
+    def xb(blk: int, nb: int = 1) -> np.ndarray:
+        return X[blk * nv:(blk + nb) * nv]
+
+    phases = []
+    for q_b, v_b, sg_b, a_b in ((_XQ1, _XV1, _XSG1, _XA1), (_XQ2, _XV2, _XSG2, _XA2)):
+        Su = np.zeros((nv, (sg_b + 1) * nv))  # X[APP .. SG] -> u = app - f + d
+        Su[:, :nv] = I
+        Su[:, _XD * nv:(_XD + 1) * nv] = I
+        if fk is not None:
+            Su[:, v_b * nv:(v_b + 1) * nv] = -np.diag(fk.Fv)
+            Su[:, sg_b * nv:(sg_b + 1) * nv] = -np.diag(fk.Fc)
+        phases.append((xb(v_b), xb(sg_b), Su.dot, xb(0, sg_b + 1), xb(q_b), xb(a_b),
+                       euler_matrix(4, 3).dot, xb(q_b, 4)))
+    x_app, x_d, x_u = xb(_XAPP), xb(_XD), xb(_XU)
+    first_sub = xb(_XQ1, 2)
+    # sub-steps j = 1 .. S-1 alternate phases 1, 2, 1, ...; each writes the other
+    # phase's state, the last one the next row's (q, v)
+    subs = [(*phases[(j - 1) % 2], xb(_XQ2, 2) if (j - 1) % 2 == 0 else xb(_XQ1, 2))
+            for j in range(1, S - 1)]
+    last_sub = phases[(S - 2) % 2] if S > 1 else None
+
+    ctrl_end = {"pd": _SG, "stddob": _SG, "tddob_sensor": _AM, "tddob_ideal": _AX}[mode]
+    y_start = _H if td else _CMD
+    y_len = (_F if clip else _S) - y_start + 1
+    rows = []
     for i in range(1, R + 1):
-        x = flat[(i - 1) * W + _S * nv: i * W + (_SG + 1) * nv]
-        y = b(i, _CMD, 2 if clip else 5)
-        full_rows.append((x, y, b(i, _Q), b(i, _V), b(i, _SG), b(i, _U), b(i, _A),
-                          b(i, _CMD), b(i, _F), b(i, _APP), b(i, _S), b(i, _D), b(i, _Q, 4),
-                          b(i + 1, _Q, 2)))
-        fast_rows.append((x, y, b(i, _Q), b(i, _V), b(i, _SG), b(i, _U), b(i, _A),
-                          b(i, _Q, 4), b(i + 1, _Q, 2)))
+        rows.append(dict(
+            x=stretch(i, ctrl_end), y=b(i, y_start, y_len), q=b(i, _Q), v=b(i, _V),
+            sg=b(i, _SG), u=b(i, _U), a=b(i, _A), cmd=b(i, _CMD), f=b(i, _F), app=b(i, _APP),
+            s=b(i, _S), d=b(i, _D), qvsa=b(i, _Q, _A - _Q + 1), nxt=b(i + 1, _Q, 2),
+            x_sg=stretch(i, _SG), um=b(i, _UM), am=b(i, _AM), t0r=b(i, _T0, 2),
+            r=b(i, _R), rh=b(i, _RH), ax=b(i, _AX), hh=b(i, _H), t0=b(i, _T0),
+            prev=b(i - 1, _S)))
+    fast_rows = [(r_["x"], r_["y"], r_["q"], r_["v"], r_["sg"], r_["u"], r_["a"], r_["qvsa"],
+                  r_["nxt"]) for r_ in rows]
     C[1, _Q * nv:(_Q + 1) * nv] = theta0
     C[1, _V * nv:(_V + 1) * nv] = v_init
-    # the common case (hard-sign or no friction, no saturation) gets its own loop
-    fast = not clip and smooth is None
+    # the common case (PD / STD DOB, one sub-step, hard-sign or no friction, no
+    # saturation) gets its own loop
+    fast = not clip and smooth is None and not td and S == 1
 
     n_rows = n // log_every + 1
     LF = np.empty((n_rows, W))
-    L_dh = np.empty((n_rows, nv)) if logs_dh else None
+    L_dh = np.empty((n_rows, nv)) if mode != "pd" else None
     L_t = np.empty(n_rows)
     bar = None
     if progress:
@@ -662,13 +818,33 @@ def _simulate_fused(plant: Plant, controller: Any, reference: Reference, *, T: f
     ctrl = Gf.dot
     euler = P.dot
     put = np.positive  # put(src, dst): a ufunc copy, cheaper than np.copyto
-    sign = np.sign if fk is not None else None
-    tanh = np.tanh
     multiply = np.multiply
     subtract = np.subtract
+    add = np.add
     copyto = np.copyto
     np_clip = np.clip
-    inv_vs = None if smooth is None else 1.0 / smooth
+    inv_vs: Any = None if smooth is None else 1.0 / smooth
+    tanh = np.tanh
+    hard_sign = np.sign
+
+    def smooth_sign(v: np.ndarray, out: np.ndarray) -> None:
+        multiply(v, inv_vs, out)
+        tanh(out, out)
+
+    sign: Any = None if fk is None else hard_sign if smooth is None else smooth_sign
+    um_dot: Any = gains["um"].dot if sensor else None
+    t0_dot: Any = gains["t0"].dot if ideal else None
+    crba = pin.crba
+    nle = pin.nonLinearEffects
+    MG = np.zeros((nv, nv))
+    MGt = MG.T  # Fortran-ordered view: LAPACK reads MG's upper triangle as its lower one
+    Gi: Any = np.asarray(controller.ideal_gain, dtype=float) if ideal else None
+    dposv: Any = None
+    if ideal:
+        from scipy.linalg import lapack
+
+        dposv = lapack.dposv
+    sat_flags = np.zeros(R, dtype=bool)
 
     def sl(blk: int) -> slice:
         return slice(blk * nv, (blk + 1) * nv)
@@ -676,11 +852,12 @@ def _simulate_fused(plant: Plant, controller: Any, reference: Reference, *, T: f
     qs, vs = sl(_Q), sl(_V)
     diverged_at: float | None = None
     message = "completed"
+    saturated = 0
     row = 0
     k = 0
     k0 = 0
     wall = time.perf_counter()
-    with np.errstate(over="ignore", invalid="ignore"):
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
         while k0 <= n:
             r = min(R, n + 1 - k0)
             ts = np.arange(k0, k0 + r) * T
@@ -690,7 +867,7 @@ def _simulate_fused(plant: Plant, controller: Any, reference: Reference, *, T: f
             C[1:r + 1, sl(_AR)] = ad
             if dist is not None:
                 for i in range(r):
-                    dist(float(ts[i]), full_rows[i][11])
+                    dist(float(ts[i]), rows[i]["d"])
             if fast and sign is not None:  # the benchmark's case: four calls and ABA
                 for x, y, q, v, sg, u, a_slot, qvsa, nxt in fast_rows[:r]:
                     sign(v, sg)
@@ -703,29 +880,68 @@ def _simulate_fused(plant: Plant, controller: Any, reference: Reference, *, T: f
                     put(aba(model, data, q, v, u), a_slot)
                     euler(qvsa, out=nxt)
             else:
-                for (x, y, q, v, sg, u, a_slot, cmd, f, app, s, d, qvsa,
-                     nxt) in full_rows[:r]:
+                sat_flags[:] = False
+                for i in range(r):
+                    w = rows[i]
+                    q, v, u, app = w["q"], w["v"], w["u"], w["app"]
                     if sign is not None:
-                        if inv_vs is None:
-                            sign(v, out=sg)
-                        else:
-                            multiply(v, inv_vs, out=sg)
-                            tanh(sg, out=sg)
-                    ctrl(x, out=y)
+                        sign(v, w["sg"])
+                    if sensor:  # the accelerometer: a_k^- under tau(t - T)
+                        um_dot(w["x_sg"], out=w["um"])
+                        put(aba(model, data, q, v, w["um"]), w["am"])
+                    elif ideal:  # (M + M̂) a = tau0 - h - f + d
+                        t0_dot(w["x_sg"], out=w["t0r"])
+                        add(crba(model, data, q), Gi, MG)
+                        subtract(w["r"], nle(model, data, q, v), w["rh"])
+                        put(dposv(MGt, w["rh"], lower=1)[1], w["ax"])
+                    ctrl(w["x"], out=w["y"])
                     if clip:
+                        cmd, f = w["cmd"], w["f"]
                         if neg_c is not None:
                             np_clip(cmd, neg_c, lim_c_, out=cmd)
                         np_clip(cmd, neg_a, lim_a, out=app)
                         subtract(app, f, out=u)
                         if dist is not None:
-                            u += d
+                            u += w["d"]
                         if damped:
-                            multiply(v, D, out=s)
-                            s += app
+                            multiply(v, D, out=w["s"])
+                            w["s"] += app
                         else:
-                            copyto(s, app)
-                    put(aba(model, data, q, v, u), a_slot)
-                    euler(qvsa, out=nxt)
+                            copyto(w["s"], app)
+                        if ideal:
+                            sat_flags[i] = bool(np.any(app != cmd))
+                            hh = w["hh"]  # h = tau_applied - tau0 + tau(t - T)
+                            subtract(app, w["t0"], out=hh)
+                            hh += w["prev"]
+                    put(aba(model, data, q, v, u), w["a"])
+                    if S == 1:
+                        euler(w["qvsa"], out=w["nxt"])
+                        continue
+                    euler(w["qvsa"], out=first_sub)
+                    put(app, x_app)
+                    if dist is None:
+                        for vv, sgg, su, xin, qq, aa, eul, ein, tgt in subs:
+                            if sign is not None:
+                                sign(vv, sgg)
+                            su(xin, out=x_u)
+                            put(aba(model, data, qq, vv, x_u), aa)
+                            eul(ein, out=tgt)
+                    else:
+                        tk = float(ts[i])
+                        for j, (vv, sgg, su, xin, qq, aa, eul, ein, tgt) in enumerate(subs, 1):
+                            if sign is not None:
+                                sign(vv, sgg)
+                            dist(tk + j * h, x_d)
+                            su(xin, out=x_u)
+                            put(aba(model, data, qq, vv, x_u), aa)
+                            eul(ein, out=tgt)
+                        dist(tk + (S - 1) * h, x_d)
+                    vv, sgg, su, xin, qq, aa, eul, ein = last_sub  # type: ignore[misc]
+                    if sign is not None:
+                        sign(vv, sgg)
+                    su(xin, out=x_u)
+                    put(aba(model, data, qq, vv, x_u), aa)
+                    eul(ein, out=w["nxt"])
             # divergence: the first bad row of this chunk ends the run there
             Qc, Vc = C[1:r + 1, qs], C[1:r + 1, vs]
             bad = ~(np.isfinite(Qc).all(axis=1) & np.isfinite(Vc).all(axis=1))
@@ -739,11 +955,21 @@ def _simulate_fused(plant: Plant, controller: Any, reference: Reference, *, T: f
                 why = _divergence(C[end + 1, qs], C[end + 1, vs], C[end + 1, qs], q_bound,
                                   v_bound)
                 message = f"diverged at t = {diverged_at:.6g} s (step {kb}): {why}"
+            if ideal and clip:
+                hits = np.flatnonzero(sat_flags[:end])
+                if hits.size and saturated == 0:
+                    log.warning("ideal acceleration loop: torque saturated at t = %.6g s; the "
+                                "algebraic loop's solution is approximate while saturated",
+                                float(ts[hits[0]]))
+                saturated += int(hits.size)
             first = (-k0) % log_every
             m = len(range(first, end, log_every))
             LF[row:row + m] = C[1 + first:end + 1:log_every]
-            if L_dh is not None:  # d_hat at k is s(k-1), the previous row's S block
-                L_dh[row:row + m] = C[first:end:log_every, sl(_S)]
+            if L_dh is not None:
+                if td:  # the TD DOB's estimate of this instant
+                    L_dh[row:row + m] = C[1 + first:end + 1:log_every, sl(_H)]
+                else:  # STD DOB: d_hat at k is s(k-1), the previous row's S block
+                    L_dh[row:row + m] = C[first:end:log_every, sl(_S)]
             L_t[row:row + m] = ts[first:end:log_every]
             row += m
             k = k0 + end if diverged_at is not None else k0 + r - 1
@@ -767,5 +993,8 @@ def _simulate_fused(plant: Plant, controller: Any, reference: Reference, *, T: f
               "a_ref": col(_AR), "friction": col(_F), "disturbance": col(_D)}
     if L_dh is not None:
         arrays["d_hat"] = L_dh[:row]
-    return _finish(arrays, row, robot, plant, controller, reference, None, diverged_at,
-                   message, wall, k, 0, run, path="fused")
+    if diverged_at is None and saturated:
+        message = (f"completed; ideal acceleration loop saturated at {saturated} "
+                   "sampling instants (solution approximate there)")
+    return _finish(arrays, row, robot, plant, controller, reference, acc_mode, diverged_at,
+                   message, wall, k, saturated, run, path="fused")

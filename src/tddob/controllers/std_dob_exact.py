@@ -5,9 +5,11 @@
 The paper's Fig. 9 run ("exact inertia model in (23) is assumed, M = M̂"). This is the
 second labelled oracle of the package: it is given the Robot on purpose and evaluates
 M(q) (CRBA, ``robot.mass_matrix``) at the configuration of the *measured* joint
-coordinates every step. A real controller does not have M(q); use it only to reproduce
-that figure. Everything else (K, K_side, the damping option, tau(t - T) = the applied
-torque) is as in :mod:`tddob.controllers.std_dob`. A batch loops over the arms.
+coordinates every step (``pin.crba`` on the Robot's model with the oracle's own data:
+the validating Robot API costs more than the law). A real controller does not have M(q);
+use it only to reproduce that figure. Everything else (K, K_side, the damping option,
+tau(t - T) = the applied torque) is as in :mod:`tddob.controllers.std_dob`. A batch loops
+over the arms.
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ import numpy as np
 
 from tddob import _validate as val
 from tddob.controllers import _common as cm
-from tddob.controllers.base import Measurement
+from tddob.controllers.base import Measurement, ReferenceSample
 from tddob.controllers.std_dob import PAPER_EQ as STD_EQ
 from tddob.controllers.std_dob import STDDOB, _check_std_options, std_dob_gain
 from tddob.errors import ShapeError
@@ -83,6 +85,10 @@ class STDDOBExact(STDDOB):
 
     def __init__(self, spec: STDDOBExactSpec, robot: Robot) -> None:
         cm.check_robot(robot, spec.nv)
+        # the oracle is given a Robot, so Pinocchio is loaded already; imported here so
+        # that importing this module stays free of it (see controllers/__init__)
+        import pinocchio as pin
+
         self.spec = spec  # type: ignore[assignment]
         self.nv = spec.nv
         self.robot = robot
@@ -92,6 +98,17 @@ class STDDOBExact(STDDOB):
         self._D = np.array(spec.D)
         self._sat = cm.Saturation(spec.tau_limit) if spec.tau_limit is not None else None
         self._phase = 0
+        self._crba = pin.crba
+        self._model = robot.model
+        self._data = robot.model.createData()  # our own: robot.data may be in use elsewhere
+        self._vector_space = robot.nq == robot.nv
+        nv = spec.nv
+        # Ū_s = Ku z over z = [q_d, v_d, q, v, s_prev]
+        Kp, Kd = np.diag(spec.Kp), np.diag(spec.Kd)
+        self._Ku = np.ascontiguousarray(
+            np.concatenate([Kp, Kd, -Kp, -Kd, np.zeros((nv, nv))], axis=1))
+        self._K = np.array(spec.K, dtype=float)
+        self._left = spec.K_side == "left"
 
     def reset(self, q0: np.ndarray, v0: np.ndarray) -> None:
         q0, v0 = np.asarray(q0), np.asarray(v0)
@@ -99,14 +116,45 @@ class STDDOBExact(STDDOB):
         if np.shape(v0) != shape:
             raise ShapeError(f"v0: expected shape {shape} (like q0), got {np.shape(v0)}")
         self._alloc(shape)
+        self._Us = np.zeros(shape)
         self._phase = 1
 
     def M_at(self, theta: np.ndarray) -> np.ndarray:
-        """M(q) (..., nv, nv) at joint coordinates theta (..., nv)."""
-        r = self.robot
+        """M(q) (..., nv, nv) at joint coordinates theta (..., nv) (CRBA, symmetrised)."""
+        theta = np.asarray(theta, dtype=np.float64)
         if theta.ndim == 1:
-            return r.mass_matrix(r.configuration(theta))
-        return np.stack([r.mass_matrix(r.configuration(th)) for th in theta])
+            return self._M(theta)
+        return np.stack([self._M(th) for th in theta])
+
+    def _M(self, theta: np.ndarray) -> np.ndarray:
+        q = theta if self._vector_space else self.robot.configuration(theta)
+        M = self._crba(self._model, self._data, q)
+        Ms = np.triu(M)
+        Ms += np.triu(M, 1).T
+        return Ms
+
+    def step(self, measurement: Measurement, reference: ReferenceSample) -> np.ndarray:
+        m = measurement
+        if self._phase != 1 or np.ndim(m.q) != 1:
+            return super().step(measurement, reference)  # batch (or error): via the gain
+        r = reference
+        np.concatenate((r.q, r.v, m.q, m.v, self._s_prev), axis=-1, out=self._z)
+        Us = self._Ku.dot(self._z, out=self._Us)
+        tau = self._tau
+        M = self._M(np.asarray(m.q, dtype=np.float64))
+        if self._left:  # K M Ū_s
+            M.dot(Us, out=tau)
+            tau *= self._K
+        else:  # M K Ū_s
+            Us *= self._K
+            M.dot(Us, out=tau)
+        tau += self._s_prev
+        if self._damped:
+            tau -= self._D * self._v_used
+        if self._sat is not None:
+            self._sat(tau)
+        self._phase = 2
+        return tau
 
     def _gain(self, measurement: Measurement) -> np.ndarray:
         s = self.spec
