@@ -225,14 +225,8 @@ def test_a_start_outside_the_bounds_diverges_at_zero(start: dict[str, Any], robo
     assert len(rows) == 2 and all(math.isnan(r["rms_error"]) for r in rows)
 
 
-HUGE_BOUNDS = ("simulation.py (engineer B): the generic loop's min(q_bound, v_bound) ** 2 "
-               "raises OverflowError for bounds above ~1.3e154 (valid finite bounds)")
-
-
-def test_huge_finite_bounds_are_accepted(path: str, robot: Robot, mhat: np.ndarray,
-                                         request: pytest.FixtureRequest) -> None:
-    if path == "generic":
-        request.applymarker(pytest.mark.xfail(strict=False, reason=HUGE_BOUNDS))
+def test_huge_finite_bounds_are_accepted(path: str, robot: Robot, mhat: np.ndarray) -> None:
+    # bounds above ~1.3e154 once overflowed min(q_bound, v_bound) ** 2 in the generic loop
     res = simulate(Plant(robot), controller("pd", robot, mhat), Step(QD), T=T, duration=1.0,
                    q0=Q0, q_bound=1e300, v_bound=1e300)
     assert not res.success  # overflows to inf, then caught as a non-finite state

@@ -479,16 +479,12 @@ for _id, _param, _kw in [
     ("q-bound-zero", "q_bound", {"q_bound": 0.0}), ("v-bound-nan", "v_bound", {"v_bound": NAN}),
 ]:
     add(f"sim-{_id}", _param, lambda _k=_kw: sim(**_k), "simulate")
-add("sim-check-reference", "check_reference", lambda: sim(check_reference="explode"), "simulate",
-    xfail="simulation.py (engineer B): check_reference is validated by Reference.check, "
-    "whose message names on_violation")
+add("sim-check-reference", "check_reference", lambda: sim(check_reference="explode"), "simulate")
 add("sim-reference-outside-limits", "reference",
     lambda: sim(reference=Step([4.0, 0.0]), check_reference="error"), "simulate",
     ReferenceLimitError)
 add("sim-reference-nv", "reference", lambda: sim(reference=Step([0.0, 0.0, 0.0])), "simulate")
-add("sim-controller-T-mismatch", "T", lambda: sim(controller=pd(T=2e-3), T=1e-3), "simulate",
-    xfail="simulation.py (engineer B): a controller built for T = 2 ms is run at T = 1 ms "
-    "without a word (controller.spec.T is not compared with T)")
+add("sim-controller-T-mismatch", "T", lambda: sim(controller=pd(T=2e-3), T=1e-3), "simulate")
 
 # Result -------------------------------------------------------------------------------
 CASES.append(Case("result-load-missing", lambda tmp: Result.load(tmp / "nope.npz"), "path",
@@ -583,6 +579,8 @@ add("batch-size-mismatch", "batch size", lambda: _batch(q0=np.zeros((3, 2))))
 add("batch-substeps-bool", "substeps", lambda: _batch(substeps=True))
 add("batch-plants-type", "plants", lambda: _batch(plants="two_link"))
 add("batch-empty", "B", lambda: _batch(ctrls=[]))
+add("batch-check-reference", "check_reference", lambda: _batch(check_reference="explode"))
+add("batch-controller-T-mismatch", "T", lambda: _batch(ctrls=[pd(), pd(T=2e-3)]))
 add("gains-rule-T", "T", lambda: _mod("tddob.gains").gain_rule(robot(), -1.0))
 add("gains-rule-source", "source", lambda: _mod("tddob.gains").gain_rule("two_link", 1e-3))
 add("gains-paper-nv-zero", "nv", lambda: _mod("tddob.gains").paper_gains(0))
@@ -645,6 +643,6 @@ def test_nothing_is_silently_clamped(tmp_path: Path) -> None:
     assert c.spec.K.tolist() == [1.0, 3.0]
     assert c.spec.Kp.tolist() == [1e6, 80.0]
     assert c.spec.T == 1e-3
-    r = sim(T=7e-4, duration=0.0035, substeps=3)
+    r = sim(T=7e-4, duration=0.0035, substeps=3, controller=pd(T=7e-4))  # T as built
     assert r.metadata["T"] == 7e-4 and r.metadata["substeps"] == 3
     assert r.metadata["n_steps"] == 5

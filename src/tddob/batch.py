@@ -48,7 +48,14 @@ from tddob.errors import ConfigError, ShapeError, SimulationError
 from tddob.plant import Plant, sign_or_tanh
 from tddob.references import Reference, new_sample
 from tddob.result import Result, package_versions
-from tddob.simulation import INTEGRATORS, _divergence, _finish, _spec_dict
+from tddob.simulation import (
+    CHECK_REFERENCE,
+    INTEGRATORS,
+    _divergence,
+    _finish,
+    _spec_dict,
+    check_controller_T,
+)
 
 __all__ = ["simulate_batch", "BatchResult", "model_groups"]
 
@@ -233,6 +240,9 @@ def simulate_batch(plants: Plant | Sequence[Plant], controllers: Any,
     if n < 1:
         raise ConfigError(f"duration: expected >= T = {T:g} s, got {duration:g} s")
     seed_list = _seeds(seeds, nB)
+    check_reference = val.choice("check_reference", check_reference, CHECK_REFERENCE)
+    for i, c in enumerate(clist):
+        check_controller_T(c, T, "controller" if ctrl_list is None else f"controllers[{i}]")
     checked: set[int] = set()
     for r in rlist:
         if id(r) not in checked:
