@@ -571,8 +571,8 @@ def _batch(**kw: Any) -> Any:
                                 args.pop("refs", Step(QD)), **args)
 
 
-add("batch-T-nan", "T", lambda: _batch(T=NAN))
-add("batch-threads-zero", "threads", lambda: _batch(threads=0))
+add("batch-T-nan", "T", lambda: _batch(T=NAN), "simulate_batch")
+add("batch-threads-zero", "threads", lambda: _batch(threads=0), "simulate_batch")
 add("batch-seeds-negative", "seeds", lambda: _batch(seeds=[-1, 2]))
 add("batch-seeds-length", "seeds", lambda: _batch(seeds=[1]))
 add("batch-size-mismatch", "batch size", lambda: _batch(q0=np.zeros((3, 2))))

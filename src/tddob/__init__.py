@@ -12,6 +12,7 @@ from __future__ import annotations
 __version__ = "0.1.0"
 
 from tddob import inertia, metrics  # noqa: E402
+from tddob.batch import simulate_batch  # noqa: E402
 from tddob.controllers import CONTROLLERS, build  # noqa: E402
 from tddob.errors import TddobError  # noqa: E402
 from tddob.plant import (  # noqa: E402
@@ -31,5 +32,5 @@ __all__ = [
     "__version__", "TddobError", "Robot", "Payload", "inertia", "metrics",
     "CONTROLLERS", "build", "Plant", "Friction", "Stribeck", "Sensors", "StepDisturbance",
     "SinusoidDisturbance", "Step", "Quintic", "Trapezoidal", "Sinusoid", "WaypointSpline",
-    "Result", "simulate",
+    "Result", "simulate", "simulate_batch",
 ]
