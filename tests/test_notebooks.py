@@ -48,7 +48,7 @@ def test_committed_without_outputs(path: Path) -> None:
     for i, cell in enumerate(code):
         assert cell.outputs == [], f"{path.name}: code cell {i} has outputs (strip them)"
         assert cell.execution_count is None, f"{path.name}: code cell {i} has an execution count"
-    for marker in ("/work/", "/root/", "/tmp/"):  # machine-specific paths
+    for marker in ("/work/", "/root/", "/tmp/"):  # machine-specific paths  # ok-path
         assert marker not in text, f"{path.name} contains {marker!r}"
 
 
