@@ -16,7 +16,6 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from tddob import _validate as val
 from tddob.controllers import _common as cm
 from tddob.controllers.base import AccelerationInput, Measurement, ReferenceSample
 from tddob.errors import ShapeError
@@ -64,15 +63,8 @@ class ComputedTorqueSpec:
     name = "ct"
 
     def __post_init__(self) -> None:
-        nv = val.positive_int("nv", self.nv)
-        Kp, Kd = cm.check_gains(self.Kp, self.Kd, nv)
-        s = object.__setattr__
-        s(self, "nv", nv)
-        s(self, "T", val.positive_scalar("T", self.T))
-        s(self, "Kp", Kp)
-        s(self, "Kd", Kd)
-        s(self, "tau_limit", cm.check_tau_limit(self.tau_limit, nv))
-        s(self, "robot_name", str(self.robot_name))
+        cm.init_common(self, with_Mhat=False)  # the oracle uses M(q), not M̂
+        object.__setattr__(self, "robot_name", str(self.robot_name))
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready."""

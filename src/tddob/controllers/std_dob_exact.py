@@ -19,7 +19,6 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from tddob import _validate as val
 from tddob.controllers import _common as cm
 from tddob.controllers.base import Measurement, ReferenceSample
 from tddob.controllers.std_dob import PAPER_EQ as STD_EQ
@@ -57,14 +56,8 @@ class STDDOBExactSpec:
     name = "stddob_exact"
 
     def __post_init__(self) -> None:
-        nv = val.positive_int("nv", self.nv)
-        Kp, Kd = cm.check_gains(self.Kp, self.Kd, nv)
+        nv = cm.init_common(self, with_Mhat=False)  # the oracles use M(q), not M̂
         s = object.__setattr__
-        s(self, "nv", nv)
-        s(self, "T", val.positive_scalar("T", self.T))
-        s(self, "Kp", Kp)
-        s(self, "Kd", Kd)
-        s(self, "tau_limit", cm.check_tau_limit(self.tau_limit, nv))
         _check_std_options(self, nv)
         s(self, "robot_name", str(self.robot_name))
 
