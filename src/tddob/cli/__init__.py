@@ -33,7 +33,11 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="tddob", description=__doc__.splitlines()[0] if __doc__ else None)
+    parser = _Parser(
+        prog="tddob",
+        description="Time-delayed disturbance observers (TD DOB, STD DOB) for joint-space "
+        "position control of any fixed-base arm from a URDF. `tddob reproduce` is the paper's "
+        "Section V; every command takes --json.")
     parser.add_argument("--version", action="version", version=f"tddob {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     for info in sorted(pkgutil.iter_modules(__path__), key=lambda m: m.name):
