@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import platform
 import subprocess
 import sys
@@ -350,6 +349,7 @@ def run_benchmark(*, quick: bool = False, out: str | Path | None = "benchmarks/o
         "context": {"slope_8_64_of_pin_aba": slope_aba},
     }
     if out is not None:
+        from tddob.cli import _finite
         from tddob.io import write_json
 
         outdir = Path(out)
@@ -358,16 +358,6 @@ def run_benchmark(*, quick: bool = False, out: str | Path | None = "benchmarks/o
         if plot:
             plot_report(report, outdir / "bench.png")
     return report
-
-
-def _finite(obj: Any) -> Any:
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: _finite(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_finite(v) for v in obj]
-    return obj
 
 
 def plot_report(report: dict[str, Any], path: str | Path) -> Path:
