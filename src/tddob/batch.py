@@ -51,6 +51,8 @@ from tddob.result import Result, package_versions
 from tddob.simulation import (
     CHECK_REFERENCE,
     INTEGRATORS,
+    _check_protocol,
+    _check_torque,
     _divergence,
     _finish,
     _spec_dict,
@@ -216,13 +218,7 @@ def simulate_batch(plants: Plant | Sequence[Plant], controllers: Any,
                               f"got {type(r).__name__}")
     clist = ctrl_list if ctrl_list is not None else [controllers]
     for c in clist:
-        for attr in ("step", "commit", "reset"):
-            if not callable(getattr(c, attr, None)):
-                raise SimulationError(f"controller: {type(c).__name__} has no {attr}() "
-                                      "(see tddob.controllers.base.Controller)")
-        if getattr(c, "nv", None) != nv:
-            raise ShapeError(f"controller: expected nv = {nv} for {robot.name}, "
-                             f"got nv = {getattr(c, 'nv', None)}")
+        _check_protocol(c, nv, robot.name)
     modes = {getattr(c, "acceleration", None) for c in clist}
     if len(modes) != 1 or not modes <= {None, "sensor", "ideal"}:
         raise SimulationError(f"controller.acceleration: expected one of None, 'sensor', "
@@ -613,15 +609,6 @@ def _solve_ideal(models: list[Any], arm_data: dict[int, Any], Q: np.ndarray, V: 
         a = np.linalg.solve(M + Gb, tau0[b] - hq - F[b] + Dd[b])
         out[b] = tau0[b] - Gb @ a
     return out
-
-
-def _check_torque(tau: Any, shape: tuple[int, ...], controller: Any) -> None:
-    """The first torque a controller returns must be finite, of the expected shape."""
-    arr = np.asarray(tau)
-    if arr.shape != shape or not np.all(np.isfinite(arr)):
-        raise SimulationError(f"controller: {type(controller).__name__}.step returned shape "
-                              f"{arr.shape} (finite: {bool(np.all(np.isfinite(arr)))}); "
-                              f"expected a finite {shape} torque")
 
 
 class _BatchFriction:

@@ -153,13 +153,7 @@ def simulate(plant: Plant, controller: Controller, reference: Reference, *, T: f
     nq, nv = robot.nq, robot.nv
     if not isinstance(reference, Reference):
         raise ConfigError(f"reference: expected a tddob Reference, got {type(reference).__name__}")
-    for attr in ("step", "commit", "reset"):
-        if not callable(getattr(controller, attr, None)):
-            raise SimulationError(f"controller: {type(controller).__name__} has no {attr}() "
-                                  "(see tddob.controllers.base.Controller)")
-    if getattr(controller, "nv", None) != nv:
-        raise ShapeError(f"controller: expected nv = {nv} for {robot.name}, "
-                         f"got nv = {getattr(controller, 'nv', None)}")
+    _check_protocol(controller, nv, robot.name)
     acc_mode = getattr(controller, "acceleration", None)
     if acc_mode not in (None, "sensor", "ideal"):
         raise SimulationError(f"controller.acceleration: expected None, 'sensor' or 'ideal', "
@@ -317,7 +311,7 @@ def simulate(plant: Plant, controller: Controller, reference: Reference, *, T: f
         # -------------------------------------------------------- 3-4. control
         tau_cmd = step(meas, ref)
         if k == 0:
-            _check_torque(tau_cmd, nv, controller)
+            _check_torque(tau_cmd, (nv,), controller)
         if G is not None:
             M = pin.crba(model, data, q)
             M = np.triu(M) + np.triu(M, 1).T
@@ -452,13 +446,25 @@ def _layout(nq: int, nv: int) -> list[slice]:
     return out
 
 
-def _check_torque(tau: Any, nv: int, controller: Any) -> None:
-    """The first torque a controller returns must be a finite (nv,) array."""
+def _check_protocol(controller: Any, nv: int, robot_name: str) -> None:
+    """The controller has step / commit / reset and the robot's nv (shared by the batch)."""
+    for attr in ("step", "commit", "reset"):
+        if not callable(getattr(controller, attr, None)):
+            raise SimulationError(f"controller: {type(controller).__name__} has no {attr}() "
+                                  "(see tddob.controllers.base.Controller)")
+    if getattr(controller, "nv", None) != nv:
+        raise ShapeError(f"controller: expected nv = {nv} for {robot_name}, "
+                         f"got nv = {getattr(controller, 'nv', None)}")
+
+
+def _check_torque(tau: Any, shape: tuple[int, ...], controller: Any) -> None:
+    """The first torque a controller returns must be finite, of the expected shape
+    ((nv,), or (B, nv) for a batched controller)."""
     arr = np.asarray(tau)
-    if arr.shape != (nv,) or not np.all(np.isfinite(arr)):
+    if arr.shape != shape or not np.all(np.isfinite(arr)):
         raise SimulationError(f"controller: {type(controller).__name__}.step returned shape "
                               f"{arr.shape} (finite: {bool(np.all(np.isfinite(arr)))}); "
-                              f"expected a finite ({nv},) torque")
+                              f"expected a finite {shape} torque")
 
 
 def _divergence(theta: np.ndarray, v: np.ndarray, q: np.ndarray, q_bound: float,
