@@ -57,6 +57,7 @@ from tddob.simulation import (
     _finish,
     _spec_dict,
     check_controller_T,
+    solve_ideal_loop,
 )
 
 __all__ = ["simulate_batch", "BatchResult", "model_groups"]
@@ -605,9 +606,7 @@ def _solve_ideal(models: list[Any], arm_data: dict[int, Any], Q: np.ndarray, V: 
         M = pin.crba(m, d, Q[b])
         M = np.triu(M) + np.triu(M, 1).T
         hq = pin.nonLinearEffects(m, d, Q[b], V[b])
-        Gb = G[b] if G.ndim == 3 else G
-        a = np.linalg.solve(M + Gb, tau0[b] - hq - F[b] + Dd[b])
-        out[b] = tau0[b] - Gb @ a
+        _, out[b] = solve_ideal_loop(M, G[b] if G.ndim == 3 else G, tau0[b], hq, F[b], Dd[b])
     return out
 
 
