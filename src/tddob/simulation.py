@@ -804,6 +804,11 @@ def _simulate_fused(plant: Plant, controller: Any, reference: Reference, *, T: f
             prev=b(i - 1, _S)))
     fast_rows = [(r_["x"], r_["y"], r_["q"], r_["v"], r_["sg"], r_["u"], r_["a"], r_["qvsa"],
                   r_["nxt"]) for r_ in rows]
+    # the general loop unpacks one tuple per row (no per-row dict lookups in the loop)
+    slow_keys = ("x", "y", "q", "v", "sg", "u", "a", "qvsa", "nxt", "app", "x_sg", "um", "am",
+                 "t0r", "r", "rh", "ax", "cmd", "f", "d", "s", "hh", "t0", "prev")
+    slow_rows = [tuple(r_[key] for key in slow_keys) for r_ in rows]
+    d_rows = [r_["d"] for r_ in rows]
     C[1, _Q * nv:(_Q + 1) * nv] = theta0
     C[1, _V * nv:(_V + 1) * nv] = v_init
     # the common case (PD / STD DOB, one sub-step, hard-sign or no friction, no
@@ -873,7 +878,7 @@ def _simulate_fused(plant: Plant, controller: Any, reference: Reference, *, T: f
             C[1:r + 1, sl(_AR)] = ad
             if dist is not None:
                 for i in range(r):
-                    dist(float(ts[i]), rows[i]["d"])
+                    dist(float(ts[i]), d_rows[i])
             if fast and sign is not None:  # the benchmark's case: four calls and ABA
                 for x, y, q, v, sg, u, a_slot, qvsa, nxt in fast_rows[:r]:
                     sign(v, sg)
@@ -888,42 +893,41 @@ def _simulate_fused(plant: Plant, controller: Any, reference: Reference, *, T: f
             else:
                 sat_flags[:] = False
                 for i in range(r):
-                    w = rows[i]
-                    q, v, u, app = w["q"], w["v"], w["u"], w["app"]
+                    (x, y, q, v, sg, u, a_slot, qvsa, nxt, app, x_sg, um, am, t0r, rr, rh, ax,
+                     cmd, f, d_row, s_row, hh, t0, prev) = slow_rows[i]
                     if sign is not None:
-                        sign(v, w["sg"])
+                        sign(v, sg)
                     if sensor:  # the accelerometer: a_k^- under tau(t - T)
-                        um_dot(w["x_sg"], out=w["um"])
-                        put(aba(model, data, q, v, w["um"]), w["am"])
+                        um_dot(x_sg, out=um)
+                        put(aba(model, data, q, v, um), am)
                     elif ideal:  # (M + M̂) a = tau0 - h - f + d
-                        t0_dot(w["x_sg"], out=w["t0r"])
+                        t0_dot(x_sg, out=t0r)
                         add(crba(model, data, q), Gi, MG)
-                        subtract(w["r"], nle(model, data, q, v), w["rh"])
-                        put(dposv(MGt, w["rh"], lower=1)[1], w["ax"])
-                    ctrl(w["x"], out=w["y"])
+                        subtract(rr, nle(model, data, q, v), rh)
+                        put(dposv(MGt, rh, lower=1)[1], ax)
+                    ctrl(x, out=y)
                     if clip:
-                        cmd, f = w["cmd"], w["f"]
                         if neg_c is not None:
                             np_clip(cmd, neg_c, lim_c_, out=cmd)
                         np_clip(cmd, neg_a, lim_a, out=app)
                         subtract(app, f, out=u)
                         if dist is not None:
-                            u += w["d"]
+                            u += d_row
                         if damped:
-                            multiply(v, D, out=w["s"])
-                            w["s"] += app
+                            multiply(v, D, out=s_row)
+                            s_row += app
                         else:
-                            copyto(w["s"], app)
+                            copyto(s_row, app)
                         if ideal:
                             sat_flags[i] = bool(np.any(app != cmd))
-                            hh = w["hh"]  # h = tau_applied - tau0 + tau(t - T)
-                            subtract(app, w["t0"], out=hh)
-                            hh += w["prev"]
-                    put(aba(model, data, q, v, u), w["a"])
+                            # h = tau_applied - tau0 + tau(t - T)
+                            subtract(app, t0, out=hh)
+                            hh += prev
+                    put(aba(model, data, q, v, u), a_slot)
                     if S == 1:
-                        euler(w["qvsa"], out=w["nxt"])
+                        euler(qvsa, out=nxt)
                         continue
-                    euler(w["qvsa"], out=first_sub)
+                    euler(qvsa, out=first_sub)
                     put(app, x_app)
                     if dist is None:
                         for vv, sgg, su, xin, qq, aa, eul, ein, tgt in subs:
@@ -947,7 +951,7 @@ def _simulate_fused(plant: Plant, controller: Any, reference: Reference, *, T: f
                         sign(vv, sgg)
                     su(xin, out=x_u)
                     put(aba(model, data, qq, vv, x_u), aa)
-                    eul(ein, out=w["nxt"])
+                    eul(ein, out=nxt)
             # divergence: the first bad row of this chunk ends the run there
             Qc, Vc = C[1:r + 1, qs], C[1:r + 1, vs]
             bad = ~(np.isfinite(Qc).all(axis=1) & np.isfinite(Vc).all(axis=1))
