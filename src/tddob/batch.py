@@ -55,6 +55,7 @@ from tddob.simulation import (
     _check_torque,
     _divergence,
     _finish,
+    _ideal_gain,
     _spec_dict,
     check_controller_T,
     solve_ideal_loop,
@@ -253,8 +254,8 @@ def simulate_batch(plants: Plant | Sequence[Plant], controllers: Any,
     v_init = _initial("v0", v0, nB, nv, [s.v for s in refs0])
     G = None
     if acc_mode == "ideal":  # (nv, nv) shared or (B, nv, nv)
-        G = (_ideal_gain(controllers, nv) if ctrl_list is None
-             else np.stack([_ideal_gain(c, nv) for c in ctrl_list]))
+        G = (_ideal_gain(controllers, nv, batched=True) if ctrl_list is None
+             else np.stack([_ideal_gain(c, nv, batched=True) for c in ctrl_list]))
         if G.ndim == 3 and G.shape[0] != nB:
             raise SimulationError(f"controller.ideal_gain: expected ({nB}, {nv}, {nv}) for "
                                   f"the batch, got {G.shape}")
@@ -582,19 +583,6 @@ def _initial(name: str, value: Any, nB: int, nv: int, default: list[np.ndarray])
     if arr.shape != (nB, nv):
         raise ShapeError(f"{name}: expected shape ({nv},) or ({nB}, {nv}), got {arr.shape}")
     return arr.astype(float, copy=True)
-
-
-def _ideal_gain(c: Any, nv: int) -> np.ndarray:
-    Gc = getattr(c, "ideal_gain", None)
-    if Gc is None:
-        raise SimulationError("controller: acceleration == 'ideal' but ideal_gain is None")
-    Gc = np.asarray(Gc, dtype=float)
-    if Gc.shape == (nv,):
-        Gc = np.diag(Gc)
-    if Gc.shape[-2:] != (nv, nv) or Gc.ndim not in (2, 3) or not np.all(np.isfinite(Gc)):
-        raise SimulationError(f"controller.ideal_gain: expected a finite ({nv}, {nv}) or "
-                              f"(B, {nv}, {nv}), got shape {Gc.shape}")
-    return Gc
 
 
 def _solve_ideal(models: list[Any], arm_data: dict[int, Any], Q: np.ndarray, V: np.ndarray,

@@ -101,6 +101,23 @@ def solve_ideal_loop(M: np.ndarray, G: np.ndarray, tau0: np.ndarray, h: np.ndarr
     return a, tau0 - G @ a
 
 
+def _ideal_gain(controller: Any, nv: int, *, batched: bool = False) -> np.ndarray:
+    """The ``ideal_gain`` G of an ``"ideal"`` controller as a finite (nv, nv) matrix (a
+    (nv,) diagonal is expanded; ``batched`` also accepts (B, nv, nv))."""
+    G = getattr(controller, "ideal_gain", None)
+    if G is None:
+        raise SimulationError("controller: acceleration == 'ideal' but ideal_gain is None")
+    G = np.asarray(G, dtype=float)
+    if G.shape == (nv,):
+        G = np.diag(G)
+    ndims = (2, 3) if batched else (2,)
+    if G.shape[-2:] != (nv, nv) or G.ndim not in ndims or not np.all(np.isfinite(G)):
+        also = f" or (B, {nv}, {nv})" if batched else ""
+        raise SimulationError(f"controller.ideal_gain: expected a finite ({nv}, {nv}){also}, "
+                              f"got shape {G.shape}")
+    return G
+
+
 def _spec_dict(controller: Any) -> dict[str, Any]:
     spec = getattr(controller, "spec", None)
     if spec is not None and hasattr(spec, "to_dict"):
@@ -182,17 +199,7 @@ def simulate(plant: Plant, controller: Controller, reference: Reference, *, T: f
     reference.sample(0.0, ref0)
     theta0 = ref0.q.copy() if q0 is None else val.finite_array("q0", q0, (nv,))
     v_init = ref0.v.copy() if v0 is None else val.finite_array("v0", v0, (nv,))
-    G = None
-    if acc_mode == "ideal":
-        G = getattr(controller, "ideal_gain", None)
-        if G is None:
-            raise SimulationError("controller: acceleration == 'ideal' but ideal_gain is None")
-        G = np.asarray(G, dtype=float)
-        if G.shape == (nv,):
-            G = np.diag(G)
-        if G.shape != (nv, nv) or not np.all(np.isfinite(G)):
-            raise SimulationError(f"controller.ideal_gain: expected a finite ({nv}, {nv}), "
-                                  f"got shape {G.shape}")
+    G = _ideal_gain(controller, nv) if acc_mode == "ideal" else None
 
     run = dict(T=T, duration=duration, n_steps=n, substeps=substeps, integrator=integrator,
                log_every=log_every, seed=seed, q0=theta0.tolist(), v0=v_init.tolist(),
