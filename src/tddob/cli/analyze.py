@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from tddob.cli import _finite
 from tddob.errors import ConfigError, UnknownNameError, closest_first
 
 _RANGES: dict[str, tuple[float, float, bool]] = {  # lo, hi, log-spaced
@@ -223,7 +224,7 @@ def run(args: argparse.Namespace) -> int:
         m.plot(out_dir / f"{stem}.png")
         from tddob.io import write_json
 
-        write_json(out_dir / f"{stem}.json", _clean(m.to_dict()))
+        write_json(out_dir / f"{stem}.json", _finite(m.to_dict()))
         maps.append({"x": names[0], "y": names[1], "png": f"{stem}.png",
                      "stable_fraction": float(np.mean(m.stable))})
         if not args.json:
@@ -233,23 +234,13 @@ def run(args: argparse.Namespace) -> int:
     return _finish(report, out_dir, args)
 
 
-def _clean(obj: Any) -> Any:
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: _clean(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_clean(v) for v in obj]
-    return obj
-
-
 def _finish(report: dict[str, Any], out_dir: Path | None, args: argparse.Namespace) -> int:
     from tddob.cli import emit_json
 
     if out_dir is not None:
         from tddob.io import write_json
 
-        write_json(out_dir / "analysis.json", _clean(report))
+        write_json(out_dir / "analysis.json", _finite(report))
     if args.json:
         emit_json(report)
     return 0

@@ -84,7 +84,7 @@ def run(args: argparse.Namespace) -> int:
     if bar is not None:
         bar.close()
     if args.all:
-        from tddob.compare import _finite
+        from tddob.cli import _finite
         from tddob.io import write_json
 
         base = Path(args.out) if args.out else Path("out") / "compare"
