@@ -129,23 +129,16 @@ def _load_robot(spec: str) -> Any:
 
 
 def _mhat(name: str, robot: Any) -> np.ndarray:
-    try:
-        from tddob import inertia
-    except ImportError:  # pragma: no cover - the lead's module is in the tree
-        return robot.mass_matrix(robot.neutral())
+    from tddob import inertia
+
     return inertia.extract(name, robot)
 
 
 def _controller(args: argparse.Namespace, robot: Any, nv: int) -> Any:
     Kp, Kd = _joint("Kp", args.Kp, nv), _joint("Kd", args.Kd, nv)
     tau_limit = _joint("controller-tau-limit", args.controller_tau_limit, nv)
-    try:
-        from tddob.controllers import CONTROLLERS, build
-    except ImportError:  # pragma: no cover - fallback while the registry is missing
-        if args.controller != "pd" or args.param:
-            raise ConfigError("--controller: only 'pd' without --param is available "
-                              "(tddob.controllers has no registry)") from None
-        return _InlinePD(nv, _mhat(args.mhat, robot), Kp, Kd)
+    from tddob.controllers import CONTROLLERS, build
+
     info = CONTROLLERS.get(args.controller)
     params = _parse_params(args.param, dict(info.params) if info else {})
     if info is not None and info.needs_robot:
@@ -153,30 +146,6 @@ def _controller(args: argparse.Namespace, robot: Any, nv: int) -> Any:
                      robot=robot, **params)
     return build(args.controller, nv=nv, Mhat=_mhat(args.mhat, robot), T=args.T, Kp=Kp, Kd=Kd,
                  tau_limit=tau_limit, **params)
-
-
-class _InlinePD:
-    """tau = M̂ (Kd (v_d - v) + Kp (q_d - q)): used only if the controller registry is absent."""
-
-    acceleration = None
-    ideal_gain = None
-    disturbance_estimate = None
-    name = "pd"
-
-    def __init__(self, nv: int, Mhat: np.ndarray, Kp: Any, Kd: Any) -> None:
-        self.nv = nv
-        self.Mhat = np.asarray(Mhat, dtype=float)
-        self.Kp = np.broadcast_to(np.asarray(Kp, dtype=float), (nv,)).copy()
-        self.Kd = np.broadcast_to(np.asarray(Kd, dtype=float), (nv,)).copy()
-
-    def reset(self, q0: np.ndarray, v0: np.ndarray) -> None:
-        pass
-
-    def step(self, meas: Any, ref: Any) -> np.ndarray:
-        return self.Mhat @ (self.Kd * (ref.v - meas.v) + self.Kp * (ref.q - meas.q))
-
-    def commit(self, tau_applied: np.ndarray) -> None:
-        pass
 
 
 def _reference(args: argparse.Namespace, robot: Any, nv: int) -> Any:
