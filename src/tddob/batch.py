@@ -516,10 +516,6 @@ def simulate_batch(plants: Plant | Sequence[Plant], controllers: Any,
             arrays["q"] = L_q[:rb, b].copy()
         if L_dh is not None and dh_seen[b]:
             arrays["d_hat"] = L_dh[:rb, b].copy()
-        msg = messages[b]
-        if diverged_at[b] is None and saturated[b]:
-            msg = (f"completed; ideal acceleration loop saturated at {int(saturated[b])} "
-                   "sampling instants (solution approximate there)")
         run = dict(T=T, duration=duration, n_steps=n, substeps=substeps, integrator=integrator,
                    log_every=log_every, seed=seed_list[b], q0=theta0[b].tolist(),
                    v0=v_init[b].tolist(), q_bound=q_bound, v_bound=v_bound,
@@ -527,7 +523,7 @@ def simulate_batch(plants: Plant | Sequence[Plant], controllers: Any,
         ctrl = ctrl_list[b] if ctrl_list is not None else controllers
         spec = specs[b] if ctrl_list is not None else _arm_spec(specs[0], b, nB)
         results.append(_finish(arrays, rb, plist[b].robot, plist[b], _SpecOnly(ctrl, spec),
-                               rlist[b], acc_mode, diverged_at[b], msg, wall,
+                               rlist[b], acc_mode, diverged_at[b], messages[b], wall,
                                int(steps_done[b]), int(saturated[b]), run, path="batch",
                                versions=versions))
     return BatchResult(results, wall_time_s=wall, threads=threads,

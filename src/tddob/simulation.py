@@ -401,9 +401,6 @@ def simulate(plant: Plant, controller: Controller, reference: Reference, *, T: f
     del L
     if L_dh is not None:
         arrays["d_hat"] = L_dh[:row]
-    if diverged_at is None and saturated_ideal:
-        message = (f"completed; ideal acceleration loop saturated at {saturated_ideal} "
-                   "sampling instants (solution approximate there)")
     return _finish(arrays, row, robot, plant, controller, reference, acc_mode, diverged_at,
                    message, wall, k, saturated_ideal, run, path="generic")
 
@@ -414,7 +411,11 @@ def _finish(arrays: dict[str, np.ndarray], rows: int, robot: Any, plant: Plant,
             run: dict[str, Any], *, path: str,
             versions: dict[str, str] | None = None) -> Result:
     """The Result of one arm from its logged arrays (no theta yet): drop non-finite rows
-    after a divergence, add theta, assemble the metadata (shared by the batched loop)."""
+    after a divergence, add theta, name ideal-loop saturation in a completed run's
+    message, assemble the metadata (shared by the batched loop)."""
+    if diverged_at is None and saturated_ideal:
+        message = (f"completed; ideal acceleration loop saturated at {saturated_ideal} "
+                   "sampling instants (solution approximate there)")
     model = robot.model
     nv = robot.nv
     if diverged_at is not None:
@@ -1010,8 +1011,5 @@ def _simulate_fused(plant: Plant, controller: Any, reference: Reference, *, T: f
               "a_ref": col(_AR), "friction": col(_F), "disturbance": col(_D)}
     if L_dh is not None:
         arrays["d_hat"] = L_dh[:row]
-    if diverged_at is None and saturated:
-        message = (f"completed; ideal acceleration loop saturated at {saturated} "
-                   "sampling instants (solution approximate there)")
     return _finish(arrays, row, robot, plant, controller, reference, acc_mode, diverged_at,
                    message, wall, k, saturated, run, path="fused")
