@@ -50,6 +50,7 @@ import numpy as np
 
 from tddob import _validate as val
 from tddob.errors import ConfigError, UnknownNameError, closest_first
+from tddob.inertia import _seed  # the seed check inertia's samplers use
 
 __all__ = ["CONTROLLER_KEYS", "MOVES", "CompareResult", "compare", "benchmark_moves",
            "scaled_friction", "effort_scale", "plant_substeps"]
@@ -243,13 +244,6 @@ def plant_substeps(robot: Any, viscous: Any, T: float, *, n: int = 64, seed: int
     qs = [robot.neutral()] + [robot.random_configuration(rng) for _ in range(n)]
     lam = max(float(pencil_eigenvalues(robot.mass_matrix(q), B)[-1]) for q in qs)
     return max(1, math.ceil(T * lam / 0.5))
-
-
-def _seed(seed: Any) -> int:
-    """A seed for ``numpy.random.default_rng``: an integer >= 0 (bools refused)."""
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ConfigError(f"seed: expected an integer >= 0, got {seed!r}")
-    return int(seed)
 
 
 def benchmark_moves(robot: Any, *, seed: int = 0, reach: float = 0.25,
