@@ -648,18 +648,19 @@ def _rk4_all(groups: list[_Group], threads: int, models: list[Any], Q: np.ndarra
             return qa + dv
         return np.stack([pin.integrate(models[b], qa[b], dv[b]) for b in range(qa.shape[0])])
 
+    # each stage's acceleration lands in a fresh array (F, Dd, U are the only shared
+    # scratch); Q, V and A1 are read only until the final copy
     half = 0.5 * h
-    v1 = V.copy()
-    a1 = A1.copy()
+    v1, a1 = V, A1
     q2, v2 = add(Q, half * v1), V + half * a1
     a2 = _accel_all(groups, threads, q2, v2, TA, fric, dist_arms, t + half, F, Dd, U,
-                    np.empty_like(V)).copy()
+                    np.empty_like(V))
     q3, v3 = add(Q, half * v2), V + half * a2
     a3 = _accel_all(groups, threads, q3, v3, TA, fric, dist_arms, t + half, F, Dd, U,
-                    np.empty_like(V)).copy()
+                    np.empty_like(V))
     q4, v4 = add(Q, h * v3), V + h * a3
     a4 = _accel_all(groups, threads, q4, v4, TA, fric, dist_arms, t + h, F, Dd, U,
-                    np.empty_like(V)).copy()
+                    np.empty_like(V))
     c = h / 6.0
     v_new = V + c * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
     q_new = add(Q, c * (v1 + 2.0 * v2 + 2.0 * v3 + v4))
