@@ -34,7 +34,6 @@ __all__ = [
     "check_cutoff",
     "check_robot",
     "Mhat_times_diag",
-    "eye_like",
     "array_to_list",
     "batch_of",
 ]
@@ -72,11 +71,6 @@ def gain_applier(Gt: np.ndarray) -> Any:
 def Mhat_times_diag(Mhat: np.ndarray, d: np.ndarray) -> np.ndarray:
     """M̂ diag(d): columns of M̂ (..., nv, nv) scaled by d (nv,)."""
     return Mhat * d[None, :]
-
-
-def eye_like(Mhat: np.ndarray) -> np.ndarray:
-    """The identity broadcast to the shape of M̂ (..., nv, nv)."""
-    return np.broadcast_to(np.eye(Mhat.shape[-1]), Mhat.shape)
 
 
 def assemble(slots: tuple[str, ...], outputs: list[dict[str, Any]], Mhat: np.ndarray) -> np.ndarray:
