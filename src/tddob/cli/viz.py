@@ -56,14 +56,11 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _robot(name: Any, *, what: str) -> Any:
-    from tddob.robot import Robot
+    from tddob.cli.inspect import load_robot
 
     if not name:
         raise ConfigError(f"{what}: the Result names no robot; pass --robot NAME")
-    name = str(name)
-    if name.endswith(".urdf") or Path(name).is_file():
-        return Robot.from_urdf(name)
-    return Robot.from_name(name)
+    return load_robot(str(name))
 
 
 def _load_result(path: Path) -> Any:
