@@ -131,17 +131,22 @@ def _table(where: str, value: Any, defaults: Mapping[str, Any]) -> dict[str, Any
     return {**copy.deepcopy(dict(defaults)), **value}
 
 
+def _kinded(where: str, value: Mapping[str, Any],
+            kinds: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:
+    """A table with a ``kind`` (default "step") among ``kinds``, filled from its defaults."""
+    kind = value.get("kind", "step")
+    if kind not in kinds:
+        raise ConfigError(f"{where}.kind: expected one of {', '.join(kinds)}; got {kind!r}")
+    rest = {k: v for k, v in value.items() if k != "kind"}
+    return {"kind": kind, **_table(f"{where} ({kind})", rest, kinds[kind])}
+
+
 def _norm_reference(value: Any) -> dict[str, Any]:
     if value == "paper":
         return copy.deepcopy(PAPER_REFERENCE)
     if not isinstance(value, Mapping):
         raise ConfigError(f"reference: expected a table or \"paper\", got {value!r}")
-    kind = value.get("kind", "step")
-    if kind not in REFERENCE_KINDS:
-        raise ConfigError(f"reference.kind: expected one of {', '.join(REFERENCE_KINDS)}; "
-                          f"got {kind!r}")
-    rest = {k: v for k, v in value.items() if k != "kind"}
-    return {"kind": kind, **_table(f"reference ({kind})", rest, REFERENCE_KINDS[kind])}
+    return _kinded("reference", value, REFERENCE_KINDS)
 
 
 def _norm_friction(value: Any) -> dict[str, Any] | None:
@@ -178,12 +183,7 @@ def _norm_disturbance(value: Any) -> dict[str, Any] | None:
         return None
     if not isinstance(value, Mapping):
         raise ConfigError(f"disturbance: expected a table, got {value!r}")
-    kind = value.get("kind", "step")
-    if kind not in _DISTURBANCE:
-        raise ConfigError(f"disturbance.kind: expected one of {', '.join(_DISTURBANCE)}; "
-                          f"got {kind!r}")
-    rest = {k: v for k, v in value.items() if k != "kind"}
-    return {"kind": kind, **_table(f"disturbance ({kind})", rest, _DISTURBANCE[kind])}
+    return _kinded("disturbance", value, _DISTURBANCE)
 
 
 def normalise_case(case: Mapping[str, Any]) -> dict[str, Any]:
