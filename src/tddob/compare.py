@@ -366,6 +366,7 @@ def compare(robot_name: str, *, T: float = 1e-3, duration: float | None = None,
     from tddob import inertia
     from tddob.controllers import build
     from tddob.gains import Gains, gain_rule, verify
+    from tddob.paper import _bar
     from tddob.plant import Plant
     from tddob.robot import Robot
     from tddob.simulation import simulate
@@ -421,11 +422,7 @@ def compare(robot_name: str, *, T: float = 1e-3, duration: float | None = None,
     Mhats = {"nominal": Mh, "tde_safe": alpha * Mh}
 
     runs = [(k, m) for k in keys for m in moves]
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
-
-        bar = tqdm(total=len(runs), desc=f"compare {robot_name}", unit="run", leave=False)
+    bar = _bar(len(runs), progress, f"compare {robot_name}")
     rows: list[dict[str, Any]] = []
     results: dict[tuple[str, str], Any] = {}
     lin_cache: dict[str, float] = {}
@@ -455,10 +452,8 @@ def compare(robot_name: str, *, T: float = 1e-3, duration: float | None = None,
         row["Kp"] = g.Kp.tolist()
         row["Kd"] = g.Kd.tolist()
         rows.append(row)
-        if bar is not None:
-            bar.update(1)
-    if bar is not None:
-        bar.close()
+        bar.update(1)
+    bar.close()
     setup = {
         "robot": robot_name, "nv": nv, "T": T, "duration": dur, "move_time": mv["move_time"],
         "substeps": substeps,
