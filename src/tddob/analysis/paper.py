@@ -18,16 +18,17 @@ import numpy as np
 
 from tddob import _validate as val
 from tddob.analysis.loops import LinearPlant, LoopSpec, closed_loop, eigen_summary
+from tddob.paper import FV, KD, KP, Q0, Q_GOAL
 
 __all__ = ["PAPER_Q0", "PAPER_GOAL", "PAPER_GAINS", "paper_specs", "paper_loops"]
 
-PAPER_Q0 = (0.7854, -0.7854)
-PAPER_GOAL = (1.355, 0.7854)
-PAPER_GAINS = {"Kp": 80.0, "Kd": 40.0}
+PAPER_Q0 = Q0  # the scenario's numbers live in tddob.paper (the simulated reproduction)
+PAPER_GOAL = Q_GOAL
+PAPER_GAINS = {"Kp": KP, "Kd": KD}
 
 
 def paper_specs(T: float, Mhat: np.ndarray, *, safe_alpha: float | None = None,
-                Kp: float = 80.0, Kd: float = 40.0) -> list[tuple[str, LoopSpec]]:
+                Kp: float = KP, Kd: float = KD) -> list[tuple[str, LoopSpec]]:
     """(figure, LoopSpec) of each of the paper's loops (plus TD DOB with a TDE-safe M̂)."""
     base = LoopSpec("pd", Mhat, T, Kp=Kp, Kd=Kd)
     out = [
@@ -48,8 +49,8 @@ def paper_specs(T: float, Mhat: np.ndarray, *, safe_alpha: float | None = None,
 
 
 def paper_loops(T: float = 1e-3, *, robot: Any = None, Mhat: Any = None,
-                viscous: float = 3.0, gravity: str = "linearised", n_q2: int = 73,
-                safe: bool = True, Kp: float = 80.0, Kd: float = 40.0) -> list[dict[str, Any]]:
+                viscous: float = FV, gravity: str = "linearised", n_q2: int = 73,
+                safe: bool = True, Kp: float = KP, Kd: float = KD) -> list[dict[str, Any]]:
     """Stability of each of the paper's loops at its configurations.
 
     Args:

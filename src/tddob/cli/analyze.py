@@ -186,11 +186,12 @@ def run(args: argparse.Namespace) -> int:
     else:
         from tddob import inertia
         from tddob.cli.inspect import load_robot
+        from tddob.paper import Q_GOAL
 
         robot = load_robot(args.robot)
         q: Any = args.q
         if q is None:
-            q = [1.355, 0.7854] if robot.name == "two_link" else robot.coordinates(
+            q = list(Q_GOAL) if robot.name == "two_link" else robot.coordinates(
                 robot.neutral()).tolist()
         visc = _vec(args.viscous) if args.b is None else args.b
         plant = LinearPlant.from_robot(robot, q, viscous=visc, gravity=grav)
