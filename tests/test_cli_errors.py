@@ -36,7 +36,8 @@ def subcommands() -> list[str]:
 #: the required arguments of each subcommand, so that the unknown flag is what is wrong
 REQUIRED = {"simulate": ["two_link", "--out", "{tmp}/o"], "viz": ["two_link", "--out",
                                                                  "{tmp}/o.html"],
-            "inspect": ["two_link"]}
+            "inspect": ["two_link"],
+            "edit-urdf": ["two_link", "--scale", "2", "--out", "{tmp}/e.urdf"]}
 
 
 @dataclass(frozen=True)
@@ -112,6 +113,17 @@ CASES: list[Case] = [
     c("inspect-seed-negative", "--seed", "inspect", "two_link", "--seed", "-1"),
     c("inspect-lock-unknown", "nope", "inspect", "two_link", "--lock", "nope"),
     c("inspect-hostile-urdf", "ENTITY", "inspect", str(HOSTILE / "dtd_billion_laughs.urdf")),
+    # edit-urdf
+    c("edit-unknown-robot", "closest first): two_link", "edit-urdf", "two_lnk", "--scale", "2",
+      "--out", "{tmp}/e.urdf"),
+    c("edit-payload-no-link", "--link", "edit-urdf", "two_link", "--payload", "1", "--out",
+      "{tmp}/e.urdf"),
+    c("edit-unknown-link", "closest first): tool", "edit-urdf", "two_link", "--payload", "1",
+      "--link", "tol", "--out", "{tmp}/e.urdf"),
+    c("edit-scale-negative", "scale", "edit-urdf", "two_link", "--scale", "-1", "--out",
+      "{tmp}/e.urdf"),
+    c("edit-payload-nan", "mass", "edit-urdf", "two_link", "--payload", "nan", "--link", "tool",
+      "--out", "{tmp}/e.urdf"),
     c("viz-unknown-robot", "closest first): two_link", "viz", "two_lnk", "--out", "{tmp}/v.html"),
     c("viz-missing-result", "no such", "viz", "{tmp}/missing.npz", "--out", "{tmp}/v.html"),
     c("viz-corrupt-result", "corrupt.npz", "viz", "{tmp}/corrupt.npz", "--out", "{tmp}/v.html"),

@@ -20,6 +20,7 @@ __all__ = [
     "finite_array",
     "joint_vector",
     "spd_matrix",
+    "psd_inertia",
     "choice",
 ]
 
@@ -113,6 +114,14 @@ def spd_matrix(name: str, value: Any, n: int, *, rtol: float = 1e-9) -> np.ndarr
         ) from None
     sym.setflags(write=False)
     return sym
+
+
+def psd_inertia(name: str, value: Any) -> np.ndarray:
+    """A finite (3, 3) positive semi-definite rotational inertia [kg m^2]."""
+    I = finite_array(name, value, (3, 3))
+    if np.min(np.linalg.eigvalsh(0.5 * (I + I.T))) < -1e-12:
+        raise ConfigError(f"{name}: expected a positive semi-definite (3, 3), got {I.tolist()}")
+    return I
 
 
 def choice(name: str, value: Any, choices: tuple[str, ...]) -> str:

@@ -54,7 +54,7 @@ class Payload:
         if not isinstance(self.frame, str) or not self.frame:
             raise ConfigError(f"frame: expected a frame name, got {self.frame!r}")
         s(self, "com", tuple(float(x) for x in val.finite_array("com", self.com, (3,))))
-        I = _psd_inertia(self.inertia)
+        I = val.psd_inertia("inertia", self.inertia)
         s(self, "inertia", tuple(tuple(float(x) for x in row) for row in I))
 
 
@@ -250,7 +250,7 @@ class Robot:
         """
         mass = val.positive_scalar("mass", mass)
         com_arr = val.finite_array("com", com, (3,))
-        I = _psd_inertia(np.zeros((3, 3)) if inertia is None else inertia)
+        I = val.psd_inertia("inertia", np.zeros((3, 3)) if inertia is None else inertia)
         frame = frame if frame is not None else self.model.frames[len(self.model.frames) - 1].name
         if not isinstance(frame, str):
             raise ConfigError(f"frame: expected a frame name (str), got {type(frame).__name__}")
@@ -326,15 +326,6 @@ class Robot:
                 raise SingularMassMatrixError(
                     f"{self.source.label}: M(q) is singular at q = "
                     f"{np.round(q, 4).tolist()}{what}: some movable subtree carries no mass")
-
-
-def _psd_inertia(inertia: Any) -> np.ndarray:
-    """A finite (3, 3) positive semi-definite rotational inertia [kg m^2]."""
-    I = val.finite_array("inertia", inertia, (3, 3))
-    if np.min(np.linalg.eigvalsh(0.5 * (I + I.T))) < -1e-12:
-        raise ConfigError(
-            f"inertia: expected a positive semi-definite (3, 3), got {I.tolist()}")
-    return I
 
 
 def _names(name: str, value: Any) -> tuple[str, ...]:

@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from tddob import _validate as val
-from tddob.errors import ConfigError, UnknownNameError, URDFParseError, closest_first
+from tddob.errors import UnknownNameError, URDFParseError, closest_first
 
 __all__ = ["add_payload", "scale_inertia", "combine_inertials"]
 
@@ -77,9 +77,7 @@ def add_payload(path_or_xml: str | Path, *, link: str, mass: float,
 
     mass = val.positive_scalar("mass", mass)
     c2 = val.finite_array("com", com, (3,))
-    I2 = val.finite_array("inertia", np.zeros((3, 3)) if inertia is None else inertia, (3, 3))
-    if np.min(np.linalg.eigvalsh(0.5 * (I2 + I2.T))) < -1e-12:
-        raise ConfigError(f"inertia: expected a positive semi-definite (3, 3), got {I2.tolist()}")
+    I2 = val.psd_inertia("inertia", np.zeros((3, 3)) if inertia is None else inertia)
     urdf = _load(path_or_xml)
     links = {lk.name: lk for lk in urdf.robot.links}
     if link not in links:
