@@ -526,7 +526,7 @@ def _report_md(*, T: float, claims: Sequence[Mapping[str, Any]],
         parts += [recommendation["why"], ""]
         if recommendation.get("metrics20"):
             parts.append(_md_table(
-                ["joint", "RMS (20 s)", "max |e| last 5 s", "|e| at 20 s", "peak torque",
+                ["joint", "RMS (20 s)", "max abs(e), last 5 s", "abs(e) at 20 s", "peak torque",
                  "diverged"],
                 [[r["joint"], r["rms"], r["max_e_last_5s"], r["e_at_end"], r["peak_torque"],
                   r["diverged"]] for r in recommendation["metrics20"]]))
