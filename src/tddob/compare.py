@@ -179,11 +179,11 @@ class CompareResult:
 
     def save(self, directory: str | Path, *, plots: bool = True) -> list[Path]:
         """Write ``compare.json``, ``table.md``, ``rows.csv`` (and the plots), atomically."""
-        from tddob.io import write_json, write_text
+        from tddob.io import json_ready, write_json, write_text
         from tddob.metrics import to_csv
 
         d = Path(directory)
-        out = [write_json(d / "compare.json", _finite(self.to_dict())),
+        out = [write_json(d / "compare.json", json_ready(self.to_dict())),
                write_text(d / "table.md", f"# {self.robot}\n\n{self.table()}"),
                write_text(d / "rows.csv", to_csv(self.rows))]
         if plots:
@@ -282,17 +282,6 @@ def benchmark_moves(robot: Any, *, seed: int = 0, reach: float = 0.25,
             "trapezoidal": Trapezoidal(start, goal, v_max=1.5 * safe / move_time,
                                        a_max=4.5 * safe / move_time ** 2)}
     return {"start": start, "goal": goal, "move_time": move_time, "references": refs}
-
-
-def _finite(obj: Any) -> Any:
-    """NaN / inf -> None, recursively (JSON has no non-finite numbers)."""
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: _finite(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_finite(v) for v in obj]
-    return obj
 
 
 def _aggregate(res: Any, error_bound: float, tau_limit: np.ndarray | None) -> dict[str, Any]:

@@ -392,7 +392,7 @@ def write_outputs(out: Path, *, T: float, results: Mapping[str, Any],
                   analysis_rows: Sequence[Mapping[str, Any]], tde: Mapping[str, Any],
                   recommendation: Mapping[str, Any] | None, wall_time: float) -> dict[str, str]:
     """Write figures, metrics.csv/md, claims.json and REPORT.md into ``out`` (atomically)."""
-    from tddob.io import write_json, write_text
+    from tddob.io import json_ready, write_json, write_text
 
     out.mkdir(parents=True, exist_ok=True)
     files: dict[str, Path] = {}
@@ -430,27 +430,11 @@ def write_outputs(out: Path, *, T: float, results: Mapping[str, Any],
     claims_doc = {"T": T, "claims": list(claims),
                   "verdicts_by_T": {f"{k * 1e3:g} ms": v for k, v in verdicts_by_T.items()},
                   "tde_condition_eq24": dict(tde), "recommendation": recommendation}
-    files["claims.json"] = write_json(out / "claims.json", _jsonable(claims_doc))
+    files["claims.json"] = write_json(out / "claims.json", json_ready(claims_doc))
     files["REPORT.md"] = write_text(out / "REPORT.md", _report_md(
         T=T, claims=claims, verdicts_by_T=verdicts_by_T, analysis_rows=analysis_rows, tde=tde,
         recommendation=recommendation, metrics5=metrics5, wall_time=wall_time))
     return {k: str(v) for k, v in files.items()}
-
-
-def _jsonable(x: Any) -> Any:
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return _jsonable(x.tolist())
-    if isinstance(x, (np.floating, float)):
-        return float(x) if math.isfinite(float(x)) else None
-    if isinstance(x, np.integer):
-        return int(x)
-    if isinstance(x, np.bool_):
-        return bool(x)
-    return x
 
 
 def _report_md(*, T: float, claims: Sequence[Mapping[str, Any]],

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import io as _io
 import json
-import math
 import zipfile
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -19,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from tddob.errors import ConfigError, DependencyMissingError, ShapeError
-from tddob.io import write_bytes, write_json
+from tddob.io import json_ready, write_bytes, write_json
 
 __all__ = ["Result", "package_versions", "ARRAY_FIELDS"]
 
@@ -159,7 +158,7 @@ class Result:
         buf = _io.BytesIO()
         np.savez(buf, **arrays)
         write_bytes(path, buf.getvalue())
-        write_json(path.with_suffix(".json"), _json_safe(header))
+        write_json(path.with_suffix(".json"), json_ready(header))
         return path
 
     @classmethod
@@ -320,13 +319,3 @@ def _np_default(obj: Any) -> Any:
     raise TypeError(f"metadata: {type(obj).__name__} is not JSON-serialisable")
 
 
-def _json_safe(obj: Any) -> Any:
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {str(k): _json_safe(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_json_safe(v) for v in obj]
-    if isinstance(obj, np.generic):
-        return _json_safe(obj.item())
-    return obj

@@ -51,20 +51,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def emit_json(obj: Any) -> None:
-    """Print ``obj`` as JSON on stdout (non-finite numbers become null)."""
-    print(json.dumps(_finite(obj), indent=2))
+    """Print ``obj`` as JSON on stdout (:func:`tddob.io.json_ready`: NaN / inf become null)."""
+    from tddob.io import json_ready
 
-
-def _finite(obj: Any) -> Any:
-    import math
-
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: _finite(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_finite(v) for v in obj]
-    return obj
+    print(json.dumps(json_ready(obj), indent=2))
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -19,8 +19,8 @@ from typing import Any
 
 import numpy as np
 
-from tddob.cli import _finite
 from tddob.errors import ConfigError, UnknownNameError, closest_first
+from tddob.io import json_ready
 
 _RANGES: dict[str, tuple[float, float, bool]] = {  # lo, hi, log-spaced
     "T": (1e-4, 2e-2, True), "K": (0.25, 5.0, False), "Kp": (5.0, 400.0, False),
@@ -225,7 +225,7 @@ def run(args: argparse.Namespace) -> int:
         m.plot(out_dir / f"{stem}.png")
         from tddob.io import write_json
 
-        write_json(out_dir / f"{stem}.json", _finite(m.to_dict()))
+        write_json(out_dir / f"{stem}.json", json_ready(m.to_dict()))
         maps.append({"x": names[0], "y": names[1], "png": f"{stem}.png",
                      "stable_fraction": float(np.mean(m.stable))})
         if not args.json:
@@ -241,7 +241,7 @@ def _finish(report: dict[str, Any], out_dir: Path | None, args: argparse.Namespa
     if out_dir is not None:
         from tddob.io import write_json
 
-        write_json(out_dir / "analysis.json", _finite(report))
+        write_json(out_dir / "analysis.json", json_ready(report))
     if args.json:
         emit_json(report)
     return 0

@@ -349,12 +349,11 @@ def run_benchmark(*, quick: bool = False, out: str | Path | None = "benchmarks/o
         "context": {"slope_8_64_of_pin_aba": slope_aba},
     }
     if out is not None:
-        from tddob.cli import _finite
-        from tddob.io import write_json
+        from tddob.io import json_ready, write_json
 
         outdir = Path(out)
         outdir.mkdir(parents=True, exist_ok=True)
-        write_json(outdir / "bench.json", _finite(report))
+        write_json(outdir / "bench.json", json_ready(report))
         if plot:
             plot_report(report, outdir / "bench.png")
     return report

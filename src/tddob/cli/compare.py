@@ -84,11 +84,10 @@ def run(args: argparse.Namespace) -> int:
     if bar is not None:
         bar.close()
     if args.all:
-        from tddob.cli import _finite
-        from tddob.io import write_json
+        from tddob.io import json_ready, write_json
 
         base = Path(args.out) if args.out else Path("out") / "compare"
-        write_json(base / "all.json", _finite({"rows": out_rows, "arms": summary}))
+        write_json(base / "all.json", json_ready({"rows": out_rows, "arms": summary}))
     if args.json:
         emit_json({"rows": out_rows, "arms": summary})
     return 0

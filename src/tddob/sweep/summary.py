@@ -262,7 +262,7 @@ def summarise(store: str | Path, *, x: str | None = None, y: str | None = None,
     if out is None:
         return summ
     from tddob import metrics
-    from tddob.io import write_json, write_text
+    from tddob.io import json_ready, write_json, write_text
 
     outp = Path(out)
     files = {"markdown": str(write_text(outp / "summary.md", summ.to_markdown())),
@@ -274,7 +274,7 @@ def summarise(store: str | Path, *, x: str | None = None, y: str | None = None,
     files["json"] = str(outp / "summary.json")
     summ = SweepSummary(summ.store, summ.n_rows, summ.status, xa, ya, facets, table,
                         summ.agreement, written, files)
-    write_json(outp / "summary.json", _finite(summ.to_dict()))
+    write_json(outp / "summary.json", json_ready(summ.to_dict()))
     return summ
 
 
@@ -392,14 +392,3 @@ def _match(df: Any, col: str, value: Any) -> Any:
     return df[col].map(lambda v: json.dumps(v, default=str) == key).to_numpy(dtype=bool)
 
 
-def _finite(obj: Any) -> Any:
-    """JSON-ready: NaN / inf -> None, numpy scalars -> Python numbers."""
-    if hasattr(obj, "item") and not isinstance(obj, (list, dict, str)):
-        obj = obj.item()
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {str(k): _finite(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_finite(v) for v in obj]
-    return obj
