@@ -2,7 +2,7 @@
 
 Prints the wall time of ``inspect_robot`` on an N-joint revolute chain (default 20, 100
 and 200 joints) and its ratio to the 20-joint one, measured in one run. The sampled
-checks are bounded by ``tddob.inertia.sample_bound`` (100 configurations at 200 joints);
+checks are bounded by ``tddob.model.inertia.sample_bound`` (100 configurations at 200 joints);
 before that bound (and the shared M(q) factor) a 200-joint arm took minutes.
 """
 
@@ -14,8 +14,8 @@ import time
 
 def main(sizes: list[int]) -> None:
     from tddob.benchmark import spatial_arm_urdf
-    from tddob.inertia import inspect_robot
-    from tddob.robot import Robot
+    from tddob.model.inertia import inspect_robot
+    from tddob.model.robot import Robot
 
     base = None
     for n in sizes:

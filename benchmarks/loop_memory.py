@@ -15,11 +15,11 @@ import sys
 import numpy as np
 
 from tddob.controllers import build
+from tddob.loop import simulate
+from tddob.model.robot import Robot
 from tddob.plant import Friction, Plant
 from tddob.references import Quintic
 from tddob.result import ARRAY_FIELDS
-from tddob.robot import Robot
-from tddob.simulation import simulate
 
 
 def _rss_mb() -> float:

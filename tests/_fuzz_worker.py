@@ -23,7 +23,7 @@ import numpy as np
 
 def _urdf(task: dict[str, Any]) -> dict[str, Any]:
     from tddob.errors import URDFError
-    from tddob.robot import Robot
+    from tddob.model.robot import Robot
 
     try:
         robot = Robot.from_urdf(task["path"])

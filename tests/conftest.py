@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from tddob.controllers.base import Measurement, ReferenceSample
-from tddob.robot import Robot
+from tddob.model.robot import Robot
 
 
 @pytest.fixture(scope="session")

@@ -138,10 +138,10 @@ def run_api_case(case: dict[str, Any]) -> None:
     import numpy as np
 
     import tddob
-    from tddob import inertia
+    from tddob.model import inertia
+    from tddob.model.robot import Robot
     from tddob.plant import Plant
     from tddob.references import Step
-    from tddob.robot import Robot
 
     c = _untag(case)
     robot = Robot.from_name("two_link")

@@ -14,7 +14,6 @@ import numpy as np
 import pytest
 
 from law_oracle import LawController  # tests/law_oracle.py (the slow readable oracle)
-from tddob import inertia
 from tddob.analysis import (
     LinearPlant,
     LoopSpec,
@@ -24,14 +23,15 @@ from tddob.analysis import (
     linearize,
     linearize_scalar,
     measure_growth,
-    paper_loops,
     simulate_linear,
     spec_from,
     stability_map,
 )
 from tddob.controllers import build
 from tddob.errors import ConfigError, ShapeError, UnknownNameError
-from tddob.robot import Robot
+from tddob.model import inertia
+from tddob.model.robot import Robot
+from tddob.paper.loops import paper_loops
 
 MH24 = np.array([[2.4, 0.8], [0.8, 0.8]])  # the paper's eq. (24)
 GOAL = np.array([1.355, 0.7854])
@@ -284,9 +284,9 @@ def test_growth_rates_agree_with_nonlinear_two_link_simulation(two_link: Robot) 
     # tddob.simulate on the nonlinear arm (M(q), Coriolis, gravity, viscous friction), a
     # 1 urad step into the goal (fit while |e| < 100 urad); gravity is on and a constant
     # external torque G(q_goal) holds the arm there: the "linearised" plant about the goal
+    from tddob.loop import simulate
     from tddob.plant import Friction, Plant
     from tddob.references import Step
-    from tddob.simulation import simulate
 
     G0 = two_link.gravity(two_link.configuration(GOAL))
     plant = Plant(two_link, friction=Friction(Fv=3.0), disturbance=lambda t: G0)

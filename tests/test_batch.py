@@ -6,12 +6,12 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from tddob.batch import model_groups, simulate_batch
 from tddob.controllers import build
 from tddob.errors import ConfigError, ShapeError
+from tddob.loop import simulate
+from tddob.loop.batched import model_groups, simulate_batch
 from tddob.plant import Friction, Plant, Sensors, StepDisturbance
 from tddob.references import Quintic, Step
-from tddob.simulation import simulate
 
 T = 1e-3
 MHAT = np.array([[2.4, 0.8], [0.8, 0.8]])  # eq. (24)

@@ -19,7 +19,7 @@ from tddob.benchmark import (
     format_table,
 )
 from tddob.cli import main
-from tddob.robot import Robot
+from tddob.model.robot import Robot
 
 
 def test_chain_urdf_builds_the_requested_dof():

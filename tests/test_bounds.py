@@ -12,9 +12,9 @@ import pytest
 import tddob
 from tddob import _validate as val
 from tddob.errors import ConfigError
+from tddob.model.urdf_check import MAX_DOF
 from tddob.plant import Plant
 from tddob.references import Step
-from tddob.urdf_check import MAX_DOF
 
 
 def _pd(robot, T=1e-3):

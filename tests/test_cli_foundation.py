@@ -34,7 +34,7 @@ def test_inspect_two_link_json(capsys: pytest.CaptureFixture[str]) -> None:
 
 
 def test_inspect_a_urdf_path(tmp_path, capsys: pytest.CaptureFixture[str]) -> None:
-    from tddob import catalog
+    from tddob.model import catalog
 
     path = catalog.entry("two_link").path()
     assert main(["inspect", str(path)]) == 0

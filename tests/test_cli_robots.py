@@ -7,8 +7,8 @@ import argparse
 import json
 import shutil
 
-from tddob import catalog
 from tddob.cli import build_parser, main
+from tddob.model import catalog
 
 
 def _subparsers() -> dict[str, argparse.ArgumentParser]:
@@ -76,7 +76,7 @@ def test_viz_finds_the_urdf_of_a_plain_simulate_run(tmp_path, capsys) -> None:
     urdf.write_text(re.sub(r'<robot name="[^"]*"', '<robot name="my_arm"', text, count=1))
     robot = tddob.load_robot(str(urdf))
     assert robot.name == "my_arm"
-    ctrl = tddob.build("pd", nv=2, Mhat=tddob.inertia.constant_part(robot), T=1e-3,
+    ctrl = tddob.build("pd", nv=2, Mhat=tddob.model.inertia.constant_part(robot), T=1e-3,
                        Kp=80.0, Kd=40.0)
     res = tddob.simulate(tddob.Plant(robot), ctrl, tddob.Step([0.1, 0.1]), T=1e-3,
                          duration=0.02, q0=[0.0, 0.0])

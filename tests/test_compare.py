@@ -12,7 +12,6 @@ import math
 import numpy as np
 import pytest
 
-from tddob import inertia
 from tddob.cli import main
 from tddob.compare import (
     CONTROLLER_KEYS,
@@ -22,6 +21,7 @@ from tddob.compare import (
     scaled_friction,
 )
 from tddob.errors import ConfigError, ReferenceLimitError, UnknownNameError
+from tddob.model import inertia
 from tddob.references import ReferenceLimitWarning
 
 

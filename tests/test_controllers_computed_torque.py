@@ -8,7 +8,7 @@ import pytest
 from tddob.controllers import Controller, Measurement, ReferenceSample
 from tddob.controllers.computed_torque import ComputedTorque, ComputedTorqueSpec
 from tddob.errors import ConfigError
-from tddob.robot import Robot
+from tddob.model.robot import Robot
 
 
 @pytest.fixture(scope="module")

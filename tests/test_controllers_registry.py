@@ -16,7 +16,7 @@ import tddob.controllers as C
 from tddob.cli import main
 from tddob.controllers import CONTROLLERS, Controller, Measurement, ReferenceSample, build
 from tddob.errors import ConfigError, UnknownNameError
-from tddob.robot import Robot
+from tddob.model.robot import Robot
 
 MHAT = np.array([[2.4, 0.8], [0.8, 0.8]])
 NON_ORACLE = ["pd", "td_dob", "std_dob", "ohnishi_dob", "_common", "base"]
@@ -133,7 +133,7 @@ def _imports(path: Path) -> set[str]:
 @pytest.mark.parametrize("module", NON_ORACLE)
 def test_non_oracle_sources_never_mention_the_robot(module):
     src = Path(C.__file__).parent / f"{module}.py"
-    bad = {n for n in _imports(src) if n.startswith(("tddob.robot", "pinocchio"))
+    bad = {n for n in _imports(src) if n.startswith(("tddob.model.robot", "pinocchio"))
            or n == "tddob.controllers.computed_torque" or n == "tddob.controllers.std_dob_exact"}
     assert not bad, f"{module} imports {bad}"
 
@@ -143,12 +143,12 @@ import sys, types, importlib.abc
 pkg = types.ModuleType("tddob"); pkg.__path__ = [{src!r}]; sys.modules["tddob"] = pkg
 class Block(importlib.abc.MetaPathFinder):
     def find_spec(self, name, path, target=None):
-        if name == "tddob.robot" or name.split(".")[0] == "pinocchio":
+        if name == "tddob.model.robot" or name.split(".")[0] == "pinocchio":
             raise ImportError("blocked: " + name)
 sys.meta_path.insert(0, Block())
 import importlib
 importlib.import_module("tddob.controllers.{module}")
-assert "tddob.robot" not in sys.modules and "pinocchio" not in sys.modules
+assert "tddob.model.robot" not in sys.modules and "pinocchio" not in sys.modules
 print("ok")
 """
 
@@ -156,7 +156,7 @@ print("ok")
 @pytest.mark.parametrize("module", NON_ORACLE + ORACLE)
 def test_importing_a_controller_loads_neither_robot_nor_pinocchio(module):
     # tddob/__init__ imports the Robot, so a stub package stands in for it; the blocker
-    # makes any import of tddob.robot or pinocchio fail. The oracles pass too: they are
+    # makes any import of tddob.model.robot or pinocchio fail. The oracles pass too: they are
     # *given* a Robot and import it for type checking only.
     src = str(Path(C.__file__).parent.parent)
     r = subprocess.run([sys.executable, "-c", BLOCKER.format(src=src, module=module)],

@@ -8,7 +8,7 @@ import pytest
 from tddob.controllers import Controller, Measurement, ReferenceSample
 from tddob.controllers.std_dob import std_dob_torque
 from tddob.controllers.std_dob_exact import STDDOBExact, STDDOBExactSpec
-from tddob.robot import Robot
+from tddob.model.robot import Robot
 
 
 @pytest.fixture(scope="module")

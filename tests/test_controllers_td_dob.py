@@ -225,10 +225,10 @@ def test_closed_loop_on_two_link_with_friction_beats_pd():
     # by the simulator. The causal ("sensor") TD DOB needs a M̂ meeting the TDE condition
     # (the paper's M̂ does not: it diverges), so it runs with 0.5 M̂; "ideal" with M̂ itself.
     from tddob.controllers import build
+    from tddob.loop import simulate
+    from tddob.model.robot import Robot
     from tddob.plant import Friction, Plant
     from tddob.references import Step
-    from tddob.robot import Robot
-    from tddob.simulation import simulate
 
     plant = Plant(Robot.from_name("two_link"), friction=Friction(Fc=5.0, Fv=3.0))
     q_d = np.array([1.355, 0.7854])

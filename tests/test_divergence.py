@@ -32,14 +32,15 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from tddob import inertia, metrics
+from tddob import metrics
 from tddob.controllers import CONTROLLERS, build
 from tddob.errors import TddobError
+from tddob.loop import simulate
+from tddob.model import inertia
+from tddob.model.robot import Robot
 from tddob.plant import Friction, Plant
 from tddob.references import Step
 from tddob.result import ARRAY_FIELDS, Result
-from tddob.robot import Robot
-from tddob.simulation import simulate
 
 _simulate = simulate
 
@@ -299,7 +300,7 @@ BATCH_SPECS = [("pd", 40.0), ("pd", 5000.0), ("stddob", 40.0), ("stddob", 5000.0
 
 
 def _batch_and_alone(robot: Robot, mhat: np.ndarray) -> list[tuple[Result, Result]]:
-    batch = pytest.importorskip("tddob.batch")
+    batch = pytest.importorskip("tddob.loop.batched")
     plant = Unlimited(robot, friction=Friction.paper())
     ctrls = [controller(n, robot, mhat, Kd=kd) for n, kd in BATCH_SPECS]
     out = batch.simulate_batch(plant, ctrls, Step(QD), T=T, duration=0.6, q0=Q0,
@@ -329,7 +330,7 @@ def test_batched_diverged_arm_keeps_its_rows_before_the_divergence(robot: Robot,
 
 
 def test_batched_arm_without_an_estimate_has_no_d_hat(robot: Robot, mhat: np.ndarray) -> None:
-    batch = pytest.importorskip("tddob.batch")
+    batch = pytest.importorskip("tddob.loop.batched")
     ctrls = [controller("pd", robot, mhat, Kd=40.0), controller("stddob", robot, mhat, Kd=40.0)]
     out = batch.simulate_batch(Unlimited(robot), ctrls, Step(QD), T=T, duration=0.05, q0=Q0,
                                seeds=[0, 0])
@@ -340,7 +341,7 @@ def test_batched_arm_without_an_estimate_has_no_d_hat(robot: Robot, mhat: np.nda
 @pytest.mark.timeout(120)
 def test_batched_controller_with_per_arm_mhat_diverges_per_arm(robot: Robot,
                                                                mhat: np.ndarray) -> None:
-    batch = pytest.importorskip("tddob.batch")
+    batch = pytest.importorskip("tddob.loop.batched")
     stack = np.stack([mhat, 150.0 * mhat])  # arm 1: 150 x the gain, Kd T = 6
     ctl = build("pd", nv=2, Mhat=stack, T=T, Kp=80.0, Kd=40.0)
     out = batch.simulate_batch(Unlimited(robot), ctl, Step(QD), T=T, duration=0.4, q0=Q0,

@@ -32,13 +32,13 @@ from tddob.analysis.frequency import (
     frequency_response,
     loop_io,
     noise_to_torque_gain,
-    paper_frequency,
     stability_margins,
 )
 from tddob.controllers import build
 from tddob.controllers.base import Measurement, ReferenceSample
 from tddob.errors import ConfigError
-from tddob.robot import Robot
+from tddob.model.robot import Robot
+from tddob.paper.frequency import paper_frequency
 from test_loop import pid_registered  # noqa: F401  (the extra law; tests/ on sys.path)
 
 MH24 = np.array([[2.4, 0.8], [0.8, 0.8]])  # eq. (24)

@@ -13,10 +13,10 @@ import math
 import numpy as np
 import pytest
 
-from tddob import inertia
 from tddob.analysis import closed_forms
 from tddob.errors import ConfigError
 from tddob.gains import Gains, gain_rule, paper_gains, verify, viscous_ratio
+from tddob.model import inertia
 
 T = 1e-3
 

@@ -5,8 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tddob import Robot, inertia
+from tddob import Robot
 from tddob.errors import ConfigError, ShapeError, UnknownNameError
+from tddob.model import inertia
 
 PAPER_EQ24 = np.array([[2.4, 0.8], [0.8, 0.8]])  # the paper's eq. (24)
 

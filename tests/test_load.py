@@ -1,12 +1,12 @@
-"""tddob.load.load_robot: the one name-or-path loader with package folders and locks."""
+"""tddob.model.load.load_robot: the one name-or-path loader with package folders and locks."""
 
 from __future__ import annotations
 
 import pytest
 
 from tddob.errors import UnknownNameError
-from tddob.load import load_robot, looks_like_path
-from tddob.robot import Robot
+from tddob.model.load import load_robot, looks_like_path
+from tddob.model.robot import Robot
 
 
 def test_name_and_path_give_the_same_arm() -> None:

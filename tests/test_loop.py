@@ -9,7 +9,6 @@ from typing import Any
 import numpy as np
 import pytest
 
-from tddob.batch import simulate_batch
 from tddob.controllers import (
     CONTROLLERS,
     ControllerInfo,
@@ -20,10 +19,11 @@ from tddob.controllers import (
 )
 from tddob.controllers import _common as cm
 from tddob.errors import ConfigError
+from tddob.loop import simulate
+from tddob.loop.batched import simulate_batch
+from tddob.model.robot import Robot
 from tddob.plant import Friction, Plant, Sensors, StepDisturbance, Stribeck
 from tddob.references import Quintic, Step
-from tddob.robot import Robot
-from tddob.simulation import simulate
 
 T = 1e-3
 MHAT = np.array([[2.4, 0.8], [0.8, 0.8]])  # eq. (24)
@@ -259,8 +259,8 @@ def test_statespace_closed_with_the_plant_has_the_analysis_poles(
     import control
 
     from tddob.analysis import LinearPlant, linearize
-    from tddob.analysis.adapt import loop_spec
     from tddob.analysis.loops import controller_law, discretize
+    from tddob.analysis.spec import loop_spec
 
     P = LinearPlant.from_robot(two_link, QF, viscous=[3.0, 2.0], gravity="linearised")
     spec = loop_spec(name, Mhat=mhat, T=T, Kp=[80.0, 60.0], Kd=[40.0, 30.0], nv=2,

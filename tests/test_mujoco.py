@@ -1,6 +1,6 @@
 """MuJoCo as an independent plant: its own URDF compiler and its own dynamics.
 
-UR5 and Panda (example-robot-data, through ``tddob.catalog``; and the desktop arm, for
+UR5 and Panda (example-robot-data, through ``tddob.model.catalog``; and the desktop arm, for
 its armature) are compiled by MuJoCo from
 the same URDF that Pinocchio reads, made to mean the same rigid-body model:
 
@@ -38,8 +38,8 @@ import pinocchio as pin
 import pytest
 
 import tddob
-from tddob import catalog
-from tddob.robot import Robot
+from tddob.model import catalog
+from tddob.model.robot import Robot
 
 mujoco = pytest.importorskip("mujoco")
 
@@ -131,7 +131,7 @@ def test_mujoco_replays_tddob_and_its_qacc_is_pin_aba(name: str, friction, subst
     T = 1e-3
     q0 = mid + 0.1 * span * np.linspace(-1, 1, n)
     ref = tddob.Quintic(q0, q0 + 0.08 * span, 0.8)
-    ctrl = tddob.build("stddob", nv=n, Mhat=tddob.inertia.constant_part(robot), T=T,
+    ctrl = tddob.build("stddob", nv=n, Mhat=tddob.model.inertia.constant_part(robot), T=T,
                        Kp=25.0, Kd=10.0, K=1.0, D=5.0)
     res = tddob.simulate(tddob.Plant(robot, friction=friction), ctrl, ref, T=T,
                          duration=1.0, q0=q0, substeps=substeps, integrator=integrator)

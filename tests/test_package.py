@@ -36,8 +36,8 @@ def test_every_documented_submodule_is_an_attribute_lazily() -> None:
             "print(before, 'tddob.viz' in sys.modules, len(mods))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.split() == ["False", "True", str(len(tddob.SUBMODULES))], out.stdout
-    for name in ("gains", "viz", "analysis", "sweep", "compare", "catalog", "paper", "report",
-                 "reproduce", "urdf_edit"):
+    for name in ("gains", "viz", "analysis", "sweep", "compare", "model", "paper", "judgment",
+                 "loop", "plotting"):
         assert name in tddob.SUBMODULES and name in dir(tddob)
     try:
         tddob.no_such_module  # noqa: B018

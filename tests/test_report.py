@@ -7,7 +7,7 @@ from typing import Any
 
 import pytest
 
-from tddob import report
+from tddob.paper import report
 
 STEP = (0.5, 1.5)
 

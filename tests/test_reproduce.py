@@ -10,9 +10,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tddob import noise_study, paper, report
-from tddob.analysis.paper import paper_loops
-from tddob.reproduce import claims_at, reproduce, thesis_claims
+from tddob import paper
+from tddob.paper import noise_study, report
+from tddob.paper.loops import paper_loops
+from tddob.paper.reproduce import claims_at, reproduce, thesis_claims
 
 T_COARSE = 5e-3
 

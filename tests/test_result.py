@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from tddob.errors import ConfigError, ShapeError
+from tddob.loop import simulate
 from tddob.plant import Friction, Plant, Sensors
 from tddob.references import Step
 from tddob.result import Result
-from tddob.simulation import simulate
 
 
 class EstimatingPD:

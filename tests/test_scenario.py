@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from tddob.errors import ConfigError, ReferenceLimitError
+from tddob.model.robot import Robot
 from tddob.references import ReferenceLimitWarning
-from tddob.robot import Robot
 from tddob.scenario import DEFAULTS, Scenario, default_goal, default_start
 from tddob.sweep import build_case, normalise_case
 
@@ -87,7 +87,7 @@ def test_a_given_start_outside_the_limits_is_refused_or_warned_never_moved() -> 
 
 
 def test_run_equals_simulate_of_build_and_carries_the_scenario() -> None:
-    from tddob.simulation import simulate
+    from tddob.loop import simulate
 
     s = Scenario("two_link", controller="stddob", params={"K": 1}, friction="paper",
                  duration=0.2, reference="paper", noise={"counts_per_rev": 2 ** 14}, seed=3)

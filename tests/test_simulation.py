@@ -9,10 +9,10 @@ import pinocchio as pin
 import pytest
 
 from tddob.errors import ConfigError, ShapeError
+from tddob.loop import simulate
+from tddob.model.robot import Robot
 from tddob.plant import Friction, Plant, Sensors, StepDisturbance
 from tddob.references import Quintic, Step
-from tddob.robot import Robot
-from tddob.simulation import simulate
 
 LOOP = {True: "fused", False: "reference"}  # the strategies the equality tests compare
 

@@ -157,7 +157,7 @@ def test_failing_cases_are_rows_with_their_reason() -> None:
 
 
 def test_batched_rollout_rows_equal_one_by_one_rows() -> None:
-    """simulate_batch and simulate agree to rounding (tddob.batch's own contract: 1e-12)."""
+    """simulate_batch and simulate agree to rounding (tddob.loop.batched's own contract: 1e-12)."""
     sw = Sweep.from_dict({"base": {**BASE, "T": 1e-3, "noise": {"position": 1e-4}},
                           "grid": {"K": [1.0, 2.0, 60.0], "seed": [0, 1]}})
     args = (list(sw.cases), list(sw.ids), list(range(len(sw))))

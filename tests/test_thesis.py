@@ -7,10 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from tddob import large_amplitude as la
-from tddob import noise_study as ns
-from tddob import report
-from tddob.robot import Robot, reflected_inertias
+from tddob.model.robot import Robot, reflected_inertias
+from tddob.paper import large_amplitude as la
+from tddob.paper import noise_study as ns
+from tddob.paper import report
 
 
 def test_chatter_is_the_std_of_white_torque_noise_and_zero_for_smooth_torque() -> None:
@@ -90,7 +90,7 @@ class _Run:
 
 
 def test_section6_comparable_criterion() -> None:
-    from tddob import section6
+    from tddob.paper import section6
 
     def verdict(td: _Run, st: _Run) -> str:
         return section6.evaluate_section6({"tddob": [td], "stddob": [st]}, 1e-3)["verdict"]
@@ -118,11 +118,11 @@ def test_armature_reaches_every_loop_path() -> None:
     # differs from the same URDF without its transmissions (no reflected rotor inertia)
     import re
 
-    from tddob.batch import simulate_batch
     from tddob.controllers import build
+    from tddob.loop import simulate
+    from tddob.loop.batched import simulate_batch
     from tddob.plant import Plant
     from tddob.references import Step
-    from tddob.simulation import simulate
 
     robot = Robot.from_name("desktop_two_link")
     bare = Robot.from_urdf(re.sub(r"<transmission name=.*?</transmission>", "", robot.source.xml,

@@ -11,8 +11,8 @@ import pinocchio as pin
 import pytest
 
 from tddob import errors as E
-from tddob.robot import Robot
-from tddob.urdf_check import ParserFailure, pinocchio_call
+from tddob.model.robot import Robot
+from tddob.model.urdf_check import ParserFailure, pinocchio_call
 
 BASE = """<?xml version="1.0"?>
 <robot name="p">

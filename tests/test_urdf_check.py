@@ -19,9 +19,9 @@ import numpy as np
 import pytest
 
 import tddob.errors as E
-from tddob import catalog
-from tddob.robot import Robot
-from tddob.urdf_check import (
+from tddob.model import catalog
+from tddob.model.robot import Robot
+from tddob.model.urdf_check import (
     MAX_DOF,
     MAX_LINKS,
     MAX_URDF_BYTES,
@@ -240,7 +240,7 @@ def test_parser_never_expands_entities_even_past_the_doctype_guard(tmp_path, whe
     # bypass read_urdf's refusal and hand the DOCTYPE straight to the parser stage
     import lxml.etree as etree
 
-    from tddob.urdf_check import _parse_xml
+    from tddob.model.urdf_check import _parse_xml
 
     secret = tmp_path / "secret.txt"
     secret.write_text("TOKEN-7d2e")
@@ -310,7 +310,7 @@ def test_no_file_outside_the_corpus_is_opened_at_the_os_level(tmp_path):
         import json, os
         from pathlib import Path
         import lxml.etree, pinocchio, numpy, tddob.errors as E
-        from tddob.robot import Robot
+        from tddob.model.robot import Robot
         corpus = Path({str(CORPUS)!r})
         exp = json.loads((corpus / "expected.json").read_text())
         Robot.from_urdf(corpus / "ok_baseline.urdf")  # warm every lazy import

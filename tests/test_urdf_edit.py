@@ -6,9 +6,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tddob import Robot, catalog
+from tddob import Robot
 from tddob.errors import ConfigError, UnknownNameError
-from tddob.urdf_edit import add_payload, combine_inertials, scale_inertia
+from tddob.model import catalog
+from tddob.model.urdf_edit import add_payload, combine_inertials, scale_inertia
 
 
 def _from_text(robot: Robot, xml: str) -> Robot:
@@ -118,7 +119,7 @@ def test_every_catalog_arm_survives_an_edit(name: str) -> None:
 def test_rpy_matrix_is_pinocchios() -> None:
     import pinocchio as pin
 
-    from tddob.urdf_edit import rpy_matrix
+    from tddob.model.urdf_edit import rpy_matrix
 
     for rpy in ([0.3, -1.1, 2.0], [0.0, np.pi / 2, 0.1], [-2.5, 0.2, -0.7]):
         np.testing.assert_allclose(rpy_matrix(rpy), pin.rpy.rpyToMatrix(*rpy), atol=1e-14)

@@ -16,8 +16,8 @@ from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
 import tddob.errors as E
-from tddob import catalog
-from tddob.robot import Robot
+from tddob.model import catalog
+from tddob.model.robot import Robot
 
 pytestmark = pytest.mark.timeout(120)
 

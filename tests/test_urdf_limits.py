@@ -14,8 +14,8 @@ import pytest
 
 from tddob import errors as E
 from tddob.benchmark import spatial_arm_urdf
-from tddob.robot import Robot
-from tddob.urdf_check import MAX_DEPTH, MAX_DOF
+from tddob.model.robot import Robot
+from tddob.model.urdf_check import MAX_DEPTH, MAX_DOF
 
 _BODY = '<inertial><mass value="1"/><inertia ixx="1" ixy="0" ixz="0" iyy="1" iyz="0" izz="1"/>' \
         "</inertial>"
@@ -61,7 +61,7 @@ def test_pinocchio_really_crashes_past_the_measured_depth() -> None:
 def test_chain_at_the_depth_limit_loads_even_on_a_small_stack() -> None:
     """MAX_DEPTH links load on a 2 MiB main stack (the bare parser dies near 1000-1500 there)."""
     r = _child(f"""
-        from tddob.robot import Robot
+        from tddob.model.robot import Robot
         from test_urdf_limits import chain
         print(Robot.from_urdf(chain({MAX_DEPTH} + 1)).nv)
     """, stack_bytes=2 * 1024 * 1024)
@@ -72,7 +72,7 @@ def test_chain_at_the_depth_limit_loads_even_on_a_small_stack() -> None:
 @pytest.mark.parametrize("n", [MAX_DEPTH + 2, 4000, 4999])
 def test_deeper_chains_are_refused_in_one_line(n: int) -> None:
     r = _child(f"""
-        from tddob.robot import Robot
+        from tddob.model.robot import Robot
         from tddob.errors import URDFStructureError
         from test_urdf_limits import chain
         try:
@@ -100,7 +100,7 @@ def test_too_many_movable_joints_refused() -> None:
 
 
 def test_sampled_checks_have_a_stated_bound_that_scales() -> None:
-    from tddob.inertia import sample_bound
+    from tddob.model.inertia import sample_bound
 
     assert sample_bound(7, 2000) == 2000 and sample_bound(58, 2000) == 2000
     assert sample_bound(200, 2000) == 100 and sample_bound(200, 20000) == 100
@@ -110,8 +110,8 @@ def test_sampled_checks_have_a_stated_bound_that_scales() -> None:
 
 def test_inspect_of_a_200_joint_arm_is_bounded_and_says_so() -> None:
     """The slow test for the large robot: every extractor, 100 samples each, stated."""
-    from tddob import inertia
-    from tddob.inertia import inspect_robot
+    from tddob.model import inertia
+    from tddob.model.inertia import inspect_robot
 
     robot = Robot.from_urdf(spatial_arm_urdf(200))
     info = inspect_robot(robot)
@@ -128,7 +128,7 @@ def test_tde_conditions_agrees_with_the_readable_pencil() -> None:
     """The shared-factor fast path against pencil_eigenvalues, one M̂ at a time."""
     import numpy as np
 
-    from tddob import inertia
+    from tddob.model import inertia
 
     robot = Robot.from_urdf(spatial_arm_urdf(6))
     Mhs = [inertia.extract(n, robot) for n in ("constant_part", "neutral")]

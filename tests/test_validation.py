@@ -24,14 +24,15 @@ import numpy as np
 import pytest
 
 import tddob
-from tddob import inertia, metrics
+from tddob import metrics
 from tddob.controllers import CONTROLLERS, build
 from tddob.errors import ReferenceLimitError, TddobError, UnknownNameError
+from tddob.loop import simulate
+from tddob.model import inertia
+from tddob.model.robot import Payload, Robot
 from tddob.plant import Friction, Plant, Sensors, SinusoidDisturbance, StepDisturbance, Stribeck
 from tddob.references import Quintic, Sinusoid, Step, Trapezoidal, WaypointSpline
 from tddob.result import Result
-from tddob.robot import Payload, Robot
-from tddob.simulation import simulate
 
 NAN, INF = math.nan, math.inf
 MHAT = np.array([[2.4, 0.8], [0.8, 0.8]])  # the paper's eq. (24)
@@ -560,13 +561,13 @@ add("paper-substeps-T", "T", lambda: _mod("tddob.paper").default_substeps(-1.0))
 add("paper-mhat-which", "mhat", lambda: _mod("tddob.paper").paper_mhat(robot(), "eq25"))
 add("paper-run-T", "T", lambda: _mod("tddob.paper").run_paper(T=NAN))
 add("paper-run-keys", "nope", lambda: _mod("tddob.paper").run_paper(keys=["nope"]))
-add("reproduce-T", "T", lambda: _mod("tddob.reproduce").reproduce("unused-out", T=-1.0))
+add("reproduce-T", "T", lambda: _mod("tddob.paper.reproduce").reproduce("unused-out", T=-1.0))
 add("reproduce-other-T", "other_T",
-    lambda: _mod("tddob.reproduce").reproduce("unused-out", other_T=(NAN,)))
+    lambda: _mod("tddob.paper.reproduce").reproduce("unused-out", other_T=(NAN,)))
 
 # batched loops (engineer B), gains and compare (engineer L): when present -------------
 def _batch(**kw: Any) -> Any:
-    batch = pytest.importorskip("tddob.batch")
+    batch = pytest.importorskip("tddob.loop.batched")
     args: dict[str, Any] = {"T": 1e-3, "duration": 0.005}
     args.update(kw)
     return batch.simulate_batch(args.pop("plants", Plant(robot())), args.pop("ctrls", [pd(), pd()]),
@@ -617,17 +618,18 @@ add("scenario-controller-spelling", "controller", lambda: _scn(controller="stddo
     "Scenario")
 add("scenario-json", "scenario", lambda: _mod("tddob.scenario").Scenario.from_json("{"),
     "Scenario")
-add("load-unknown", "robot", lambda: _mod("tddob.load").load_robot("two_lnk"), "load_robot",
+add("load-unknown", "robot", lambda: _mod("tddob.model.load").load_robot("two_lnk"), "load_robot",
     UnknownNameError)
 add("load-lock-unknown", "locked_joints",
-    lambda: _mod("tddob.load").load_robot("two_link", locked_joints=["nojoint"]),
+    lambda: _mod("tddob.model.load").load_robot("two_link", locked_joints=["nojoint"]),
     "load_robot", UnknownNameError)
-add("load-type", "robot", lambda: _mod("tddob.load").load_robot(3), "load_robot")
+add("load-type", "robot", lambda: _mod("tddob.model.load").load_robot(3), "load_robot")
 add("load-package-dirs-string", "package_dirs",
-    lambda: _mod("tddob.load").load_robot("two_link", package_dirs="dir"), "load_robot")
+    lambda: _mod("tddob.model.load").load_robot("two_link", package_dirs="dir"), "load_robot")
 
 # catalog ------------------------------------------------------------------------------
-add("catalog-unknown", "robot", lambda: __import__("tddob.catalog").catalog.entry("panda2"),
+add("catalog-unknown", "robot",
+    lambda: __import__("tddob.model.catalog").model.catalog.entry("panda2"),
     error=UnknownNameError)
 
 

@@ -1,4 +1,4 @@
-"""tddob.verdict: settling / growing / oscillating / saturated from the error envelope,
+"""tddob.judgment.verdict: settling / growing / oscillating / saturated from the error envelope,
 and the analysis' prediction at the run's configuration."""
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import tddob
-from tddob.verdict import Verdict, envelope_verdict, fit_window
+from tddob.judgment.verdict import Verdict, envelope_verdict, fit_window
 
 T = 1e-3
 t = np.arange(0.0, 4.0 + T / 2, T)
@@ -81,7 +81,7 @@ def test_verdict_dict_round_trip():
 
 def _readme_run(D: float):
     robot = tddob.Robot.from_name("two_link")
-    Mhat = tddob.inertia.constant_part(robot)
+    Mhat = tddob.model.inertia.constant_part(robot)
     plant = tddob.Plant(robot, friction=tddob.Friction(Fc=5.0, Fv=3.0), tau_limit=None)
     ctrl = tddob.build("stddob", nv=2, Mhat=Mhat, T=1e-3, Kp=80.0, Kd=40.0, K=2.0, D=D)
     return tddob.simulate(plant, ctrl, tddob.Step([1.355, 0.7854]), T=1e-3, duration=5.0,
@@ -121,7 +121,7 @@ def test_a_result_without_a_stored_verdict_computes_one():
 
 
 def test_velocity_violations_name_the_joints_the_peak_and_the_first_instant():
-    from tddob.simulation import velocity_violations
+    from tddob.loop.contract import velocity_violations
 
     tt = np.arange(5) * 0.1
     v = np.array([[0, 0], [1, 0], [3, -1], [1, -4], [0, 0]], float)
@@ -134,7 +134,7 @@ def test_velocity_violations_name_the_joints_the_peak_and_the_first_instant():
 def test_a_run_over_the_urdf_velocity_limit_says_so():
     """two_link's URDF allows 10 rad/s; a stiff PD across 1.5 rad passes it."""
     robot = tddob.Robot.from_name("two_link")
-    ctrl = tddob.build("pd", nv=2, Mhat=tddob.inertia.constant_part(robot), T=1e-3,
+    ctrl = tddob.build("pd", nv=2, Mhat=tddob.model.inertia.constant_part(robot), T=1e-3,
                        Kp=2500.0, Kd=20.0)
     res = tddob.simulate(tddob.Plant(robot), ctrl, tddob.Step([1.5, 0.0]), T=1e-3,
                          duration=0.5, q0=np.zeros(2))
@@ -155,7 +155,7 @@ def test_a_growing_std_dob_names_the_damping_condition_and_a_remedy_that_works()
     assert "(b + D) Kd > m Kp" in res.message and "remedy" in res.message
     D = float(re.search(r"e\.g\. D = ([0-9.]+)", res.message).group(1))
     robot = tddob.Robot.from_name("two_link")
-    ctrl = tddob.build("stddob", nv=2, Mhat=tddob.inertia.constant_part(robot), T=1e-3,
+    ctrl = tddob.build("stddob", nv=2, Mhat=tddob.model.inertia.constant_part(robot), T=1e-3,
                        Kp=80.0, Kd=40.0, K=2.0, D=D)
     lin = linearize(ctrl, LinearPlant.from_robot(robot, [1.355, 0.7854], viscous=3.0))
     assert lin.stable
@@ -165,7 +165,7 @@ def test_a_diverging_td_dob_names_the_tde_condition():
     """TD DOB (sensor) with eq. (24)'s M̂ on the paper's move: the TDE condition fails
     (worst 1 + sqrt 2 on the workspace) and the run diverges; the message says so."""
     robot = tddob.Robot.from_name("two_link")
-    ctrl = tddob.build("tddob", nv=2, Mhat=tddob.inertia.constant_part(robot), T=1e-3,
+    ctrl = tddob.build("tddob", nv=2, Mhat=tddob.model.inertia.constant_part(robot), T=1e-3,
                        Kp=80.0, Kd=40.0, accel="sensor")
     res = tddob.simulate(tddob.Plant(robot, friction=tddob.Friction(Fc=5.0, Fv=3.0),
                                      tau_limit=None),

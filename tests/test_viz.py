@@ -15,7 +15,7 @@ import pytest
 
 from tddob import viz
 from tddob.errors import ConfigError, ShapeError
-from tddob.robot import Robot
+from tddob.model.robot import Robot
 from tddob.viz._geometry import load_visuals, visual_model
 
 umsgpack = pytest.importorskip("umsgpack")

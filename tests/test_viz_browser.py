@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 
 from tddob import viz
-from tddob.robot import Robot
+from tddob.model.robot import Robot
 
 pytestmark = pytest.mark.browser  # `pytest -m browser` selects these, `-m "not browser"` skips
 

@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 
 from tddob import errors as E
-from tddob.robot import Robot
+from tddob.model.robot import Robot
 
 pytest.importorskip("trimesh")
 from tddob.viz._geometry import _rooted_resolver, load_visuals, visual_model  # noqa: E402

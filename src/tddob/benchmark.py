@@ -140,9 +140,9 @@ def _robot_costs(robot: Any, *, quick: bool, T: float = 1e-3, Fc: float = 0.5,
 
     from tddob.controllers import build, controller_names
     from tddob.controllers.base import Measurement
+    from tddob.loop import simulate
     from tddob.plant import Friction, Plant
     from tddob.references import Quintic, new_sample
-    from tddob.simulation import simulate
 
     number, repeats = (200, 3) if quick else (3000, 9)
     m = robot.model
@@ -252,8 +252,8 @@ def headline(*, quick: bool = False, robot_name: str = "panda",
     import numpy as np
     import pinocchio as pin
 
-    from tddob.load import load_robot
-    from tddob.simulation import simulate
+    from tddob.loop import simulate
+    from tddob.model.load import load_robot
 
     say = log or (lambda _msg: None)
     robot = load_robot(robot_name)
@@ -302,8 +302,8 @@ def batched(*, quick: bool = False, robot_name: str = "panda", B: int = BATCH_SI
     import numpy as np
     import pinocchio as pin
 
-    from tddob.batch import simulate_batch
-    from tddob.load import load_robot
+    from tddob.loop.batched import simulate_batch
+    from tddob.model.load import load_robot
 
     say = log or (lambda _msg: None)
     robot = load_robot(robot_name)
@@ -370,7 +370,7 @@ def long_run_child(duration: float) -> dict[str, Any]:
     a fresh interpreter by :func:`_long_run` (``python -m tddob.benchmark --long-run S``)."""
     import resource
 
-    from tddob.load import load_robot
+    from tddob.model.load import load_robot
     from tddob.scenario import Scenario
 
     r = load_robot("panda")
@@ -412,8 +412,8 @@ def _slope(xs: list[float], ys: list[float]) -> float:
 # ------------------------------------------------------------------------ driver
 def _context(*, quick: bool, log: Callable[[str], Any]) -> dict[str, Any]:
     """The older per-call figures: robots, chain, slopes, imports, the long run."""
-    from tddob.load import load_robot
-    from tddob.robot import Robot
+    from tddob.model.load import load_robot
+    from tddob.model.robot import Robot
 
     names = ["two_link", "panda"] if quick else ["two_link", "ur5", "panda"]
     chain_n = CHAIN_N[:3] if quick else CHAIN_N

@@ -50,7 +50,7 @@ import numpy as np
 
 from tddob import _validate as val
 from tddob.errors import ConfigError, UnknownNameError, closest_first
-from tddob.inertia import _seed  # the seed check inertia's samplers use
+from tddob.model.inertia import _seed  # the seed check inertia's samplers use
 
 __all__ = ["CONTROLLER_KEYS", "MOVES", "CompareResult", "compare", "compare_many",
            "benchmark_moves",
@@ -242,7 +242,7 @@ def plant_substeps(robot: Any, viscous: Any, T: float, *, n: int = 64, seed: int
     neutral and ``n`` uniform configurations); sub-steps h = T / s keep h lambda_max <= 0.5
     (Euler's bound is 2). Small wrist links with scaled friction need it (kinova).
     """
-    from tddob.inertia import pencil_eigenvalues
+    from tddob.model.inertia import pencil_eigenvalues
 
     B = np.diag(np.asarray(viscous, dtype=float))
     rng = np.random.default_rng(seed)
@@ -379,7 +379,7 @@ def compare(robot_name: str, *, T: float = 1e-3, duration: float | None = None,
 
     Args:
         robot_name: a catalog name (``tddob robots``) or a URDF path
-            (:func:`tddob.load.load_robot`).
+            (:func:`tddob.model.load.load_robot`).
         package_dirs, locked_joints: of the loader (locks add to a catalog arm's own).
         T: sampling time [s].
         duration: simulated time per run [s]; default move_time + ``hold``.
@@ -388,7 +388,7 @@ def compare(robot_name: str, *, T: float = 1e-3, duration: float | None = None,
         moves: of ``MOVES``.
         gains: "rule" (per-family law), "pd" (the PD rule for all), "paper" (80 / 40),
             or a :class:`~tddob.gains.Gains` for all.
-        extractor: the M̂ extractor (``tddob.inertia.EXTRACTORS``).
+        extractor: the M̂ extractor (``tddob.model.inertia.EXTRACTORS``).
         payload: [kg] at the last frame of the plant's arm (0: none).
         friction: "scaled" or "urdf" (see :func:`scaled_friction`).
         seed: the moves' signs and the simulations' seed.
@@ -405,10 +405,10 @@ def compare(robot_name: str, *, T: float = 1e-3, duration: float | None = None,
     Returns:
         A :class:`CompareResult`.
     """
-    from tddob import inertia
     from tddob.gains import Gains, gain_rule
-    from tddob.load import load_robot
-    from tddob.paper import _bar
+    from tddob.io import progress_bar
+    from tddob.model import inertia
+    from tddob.model.load import load_robot
     from tddob.plant import Plant
 
     wall = time.perf_counter()
@@ -464,7 +464,7 @@ def compare(robot_name: str, *, T: float = 1e-3, duration: float | None = None,
     Mhats = {"nominal": Mh, "tde_safe": alpha * Mh}
 
     runs = [(k, m) for k in keys for m in moves]
-    bar = _bar(len(runs), progress, f"compare {robot_name}")
+    bar = progress_bar(len(runs), progress, f"compare {robot_name}")
     rows: list[dict[str, Any]] = []
     results: dict[tuple[str, str], Any] = {}
     lin_cache: dict[str, float] = {}
@@ -553,11 +553,11 @@ def compare_many(names: Sequence[str], *, out: str | Path, per_arm_folders: bool
         ``{"rows": every arm's rows, "arms": [{robot, wall_time_s, out, tde_side,
         tde_alpha}]}`` (what all.json holds).
     """
-    from tddob.load import looks_like_path
-    from tddob.paper import _bar
+    from tddob.io import progress_bar
+    from tddob.model.load import looks_like_path
 
     base = Path(out)
-    bar = _bar(len(names), progress, "compare")
+    bar = progress_bar(len(names), progress, "compare")
     say = log
     if progress and log is not None and hasattr(bar, "write"):
         say = bar.write

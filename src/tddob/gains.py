@@ -56,7 +56,7 @@ from tddob import _validate as val
 from tddob.errors import ConfigError
 
 if TYPE_CHECKING:
-    from tddob.robot import Robot
+    from tddob.model.robot import Robot
 
 __all__ = ["Gains", "gain_rule", "paper_gains", "verify", "LAWS", "workspace_pencil",
            "viscous_ratio"]
@@ -138,7 +138,7 @@ def paper_gains(nv: int = 2) -> Gains:
 def workspace_pencil(robot: Robot, Mhat: Any, *, n: int = 500, seed: int = 0
                      ) -> tuple[float, float]:
     """(lambda_min, lambda_max) of M(q)^-1 M̂ over the workspace (``inertia.tde_condition``)."""
-    from tddob import inertia
+    from tddob.model import inertia
 
     rep = inertia.tde_condition(robot, Mhat, n=n, seed=seed)
     return float(rep.lambda_min), float(rep.lambda_max)
@@ -152,7 +152,7 @@ def viscous_ratio(robot: Robot, viscous: Any, *, n: int = 500, seed: int = 0) ->
     so every mode decays iff sigma is below this value. Sampled like ``tde_condition``:
     the neutral configuration and ``n`` uniform ones inside the limits.
     """
-    from tddob.inertia import pencil_eigenvalues
+    from tddob.model.inertia import pencil_eigenvalues
 
     B = np.diag(val.joint_vector("viscous", viscous, robot.nv, minimum=0.0))
     rng = np.random.default_rng(seed)
@@ -165,7 +165,7 @@ def gain_rule(source: Any, T: float, *, check: int = 0, backoff: float = 0.7,
     """Per-joint gains for an arbitrary arm (see the module docstring for the rule).
 
     Args:
-        source: a :class:`~tddob.robot.Robot` (gives M̂ by ``extractor``, the effort
+        source: a :class:`~tddob.model.robot.Robot` (gives M̂ by ``extractor``, the effort
             limits, the workspace), or an (nv, nv) M̂ [kg m^2]. A catalog name is
             refused (build the arm with ``Robot.from_name(name)``: the rule depends on
             its payload and limits, which a name does not pin down).
@@ -201,7 +201,7 @@ def gain_rule(source: Any, T: float, *, check: int = 0, backoff: float = 0.7,
     Raises:
         ConfigError: invalid arguments, or law "stddob" with viscous + D = 0 on a joint.
     """
-    from tddob.robot import Robot
+    from tddob.model.robot import Robot
 
     g = _rule(source, T, **kwargs)
     check = int(check)
@@ -213,7 +213,7 @@ def gain_rule(source: Any, T: float, *, check: int = 0, backoff: float = 0.7,
         raise ConfigError(f"backoff: expected 0 < backoff < 1, got {backoff}")
     Mh = kwargs.get("Mhat")
     if Mh is None:
-        from tddob import inertia
+        from tddob.model import inertia
 
         Mh = inertia.extract(kwargs.get("extractor", "constant_part"), robot)
     viscous = 0.0 if kwargs.get("viscous") is None else kwargs["viscous"]
@@ -241,7 +241,7 @@ def _rule(source: Any, T: float, *, omega: Any = None, zeta: Any = 1.0, N: float
           margin: float = 0.5, stddob_fast: float = 0.25, n: int = 500,
           seed: int = 0) -> Gains:
     """The rule itself (the arguments of :func:`gain_rule`, without the check)."""
-    from tddob.robot import Robot
+    from tddob.model.robot import Robot
 
     T = val.positive_scalar("T", T)
     law = val.choice("law", law, LAWS)
@@ -254,7 +254,7 @@ def _rule(source: Any, T: float, *, omega: Any = None, zeta: Any = 1.0, N: float
     if robot is not None:
         nv = robot.nv
         if Mhat is None:
-            from tddob import inertia
+            from tddob.model import inertia
 
             Mhat = inertia.extract(extractor, robot)
         Mh = val.spd_matrix("Mhat", Mhat, nv)

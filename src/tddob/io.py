@@ -19,7 +19,8 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-__all__ = ["atomic_path", "write_text", "write_bytes", "write_json", "current_umask"]
+__all__ = ["atomic_path", "write_text", "write_bytes", "write_json", "current_umask",
+           "toml_loads", "progress_bar"]
 
 _UMASK_LOCK = threading.Lock()
 
@@ -119,3 +120,39 @@ def tqdm_class() -> Any:
     else:
         from tqdm.std import tqdm
     return tqdm
+
+
+class _NoBar:
+    def update(self, n: int) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
+def progress_bar(total: int, enabled: bool, desc: str) -> Any:
+    """A tqdm bar over ``total`` runs, or one that shows nothing when ``enabled`` is False."""
+    if not enabled:
+        return _NoBar()
+    return tqdm_class()(total=total, desc=desc, unit="run", leave=False)
+
+
+def toml_loads(text: str, what: str) -> dict[str, Any]:
+    """Parse TOML text (tomllib, or tomli on Python 3.10); ``what`` names the file in errors."""
+    try:
+        import tomllib
+    except ModuleNotFoundError:  # Python 3.10
+        try:
+            import tomli as tomllib
+        except ModuleNotFoundError as e:
+            from tddob.errors import DependencyMissingError
+
+            raise DependencyMissingError(f"reading a {what} on Python 3.10 needs tomli "
+                                         "(pip install 'tddob[dask]' or pip install tomli)"
+                                         ) from e
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        from tddob.errors import ConfigError
+
+        raise ConfigError(f"{what}: not valid TOML: {e}") from e

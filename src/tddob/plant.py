@@ -1,6 +1,6 @@
 """The plant: a Robot plus what the controller does not know about it.
 
-A :class:`Plant` adds to the rigid-body dynamics of a :class:`~tddob.robot.Robot`
+A :class:`Plant` adds to the rigid-body dynamics of a :class:`~tddob.model.robot.Robot`
 
 * joint friction (:class:`Friction`: Coulomb + viscous, optional smooth sign and Stribeck),
 * actuator torque limits (none, the URDF effort limits, or user values),
@@ -48,7 +48,7 @@ import numpy as np
 
 from tddob import _validate as val
 from tddob.errors import ConfigError, ShapeError
-from tddob.robot import Robot
+from tddob.model.robot import Robot
 
 __all__ = [
     "Friction",

@@ -30,7 +30,7 @@ from tddob.controllers.base import ReferenceSample
 from tddob.errors import ConfigError, ReferenceLimitError, ShapeError
 
 if TYPE_CHECKING:
-    from tddob.robot import Robot
+    from tddob.model.robot import Robot
 
 __all__ = [
     "Reference",
@@ -115,7 +115,7 @@ class Reference:
             ShapeError: nv differs from the robot's.
             ReferenceLimitError: a violation with ``on_violation="error"``.
         """
-        from tddob.robot import Robot
+        from tddob.model.robot import Robot
 
         if not isinstance(robot, Robot):
             raise ConfigError(f"robot: expected a tddob Robot, got {type(robot).__name__}")

@@ -21,7 +21,7 @@ from tddob.errors import ConfigError, DependencyMissingError, ShapeError
 from tddob.io import json_ready, write_bytes, write_json
 
 if TYPE_CHECKING:
-    from tddob.verdict import Verdict
+    from tddob.judgment.verdict import Verdict
 
 __all__ = ["Result", "package_versions", "ARRAY_FIELDS"]
 
@@ -154,10 +154,10 @@ class Result:
     @property
     def verdict(self) -> Verdict:
         """Settling, growing, oscillating, diverged or undetermined, with the fitted envelope
-        rate [1/s] and the analysis' prediction (:mod:`tddob.verdict`). Stored by
+        rate [1/s] and the analysis' prediction (:mod:`tddob.judgment.verdict`). Stored by
         :func:`tddob.simulate`; computed from the arrays (without a prediction) for a Result
         that has none."""
-        from tddob.verdict import Verdict, run_verdict
+        from tddob.judgment.verdict import Verdict, run_verdict
 
         stored = self.metadata.get("verdict")
         if isinstance(stored, dict):

@@ -2,7 +2,7 @@
 
 A :class:`Scenario` says everything a run needs, in plain JSON / TOML values: the robot
 (a catalog name or a URDF path, with ``package_dirs`` and ``locked_joints``), M̂ (an
-extractor of :mod:`tddob.inertia` or a matrix, and a scale: a number or ``"tde_safe"``),
+extractor of :mod:`tddob.model.inertia` or a matrix, and a scale: a number or ``"tde_safe"``),
 the controller (a registry name and its parameters, Kp, Kd, its own torque bound), the
 plant (friction, payload, torque limit, disturbance, sensors), the reference, the loop
 (T, duration, sub-steps, integrator, logging, divergence bounds, seed) and the metrics'
@@ -337,8 +337,8 @@ _mhats: dict[str, np.ndarray] = {}
 
 def mhat_of(robot: Any, mhat: Any, scale: Any, *, cache: bool = False) -> np.ndarray:
     """M̂ = scale · (extractor ``mhat`` of ``robot``, or the user's matrix); ``scale`` a
-    number > 0 or ``"tde_safe"`` (:func:`tddob.inertia.tde_safe`, margin 0.1, side both)."""
-    from tddob import inertia
+    number > 0 or ``"tde_safe"`` (:func:`tddob.model.inertia.tde_safe`, margin 0.1, side both)."""
+    from tddob.model import inertia
 
     key = canonical_json([robot.name, robot.variant, robot.locked_joints, mhat, scale])
     if cache and key in _mhats:
@@ -430,7 +430,7 @@ class Scenario:
         locked_joints: joints locked at neutral (added to a catalog arm's own locks).
         controller: a registry name (``tddob controllers``); params: its parameters.
         Kp, Kd: [1/s^2], [1/s], scalar or per joint.
-        mhat: an extractor name (``tddob.inertia.EXTRACTORS``) or an (nv, nv) matrix.
+        mhat: an extractor name (``tddob.model.inertia.EXTRACTORS``) or an (nv, nv) matrix.
         mhat_scale: a number > 0 or ``"tde_safe"``.
         controller_tau_limit: the controller's own |tau| bound [N m] (None: none).
         friction: None or ``{Fc, Fv, smooth_velocity}`` (``"paper"``: Fc = 5, Fv = 3).
@@ -525,9 +525,9 @@ class Scenario:
         except OSError as e:
             raise ConfigError(f"scenario: cannot read {p}: {e.strerror or e}") from e
         if p.suffix == ".toml":
-            from tddob.sweep.cases import _toml_loads
+            from tddob.io import toml_loads
 
-            return cls.from_dict(_toml_loads(text))
+            return cls.from_dict(toml_loads(text, "scenario file"))
         return cls.from_json(text)
 
     def save(self, path: str | Path) -> Path:
@@ -570,7 +570,7 @@ class Scenario:
                 invalid values, named by their key.
         """
         from tddob.controllers import CONTROLLERS, build
-        from tddob.load import load_robot
+        from tddob.model.load import load_robot
 
         robot = load_robot(self.robot, package_dirs=self.package_dirs,
                            locked_joints=self.locked_joints, cache=cache)
@@ -609,7 +609,7 @@ class Scenario:
         Args:
             progress: a tqdm bar.  cache: as in :meth:`build`.
         """
-        from tddob.simulation import simulate
+        from tddob.loop import simulate
 
         b = self.build(cache=cache)
         result = simulate(b.plant, b.controller, b.reference, progress=progress,

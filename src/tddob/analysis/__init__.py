@@ -1,8 +1,8 @@
 """Discrete-time stability analysis of the sampled closed loops (see docs/analysis.md).
 
 ``linearize(spec, plant)`` gives the exact discrete closed loop of a controller with a
-linear(ised) plant and its eigen summary; ``stability_map`` sweeps two parameters;
-``paper_loops`` states the paper's loops; ``closed_forms`` holds the derived conditions;
+linear(ised) plant and its eigen summary; ``stability_map`` sweeps two parameters
+(the paper's own loops are :mod:`tddob.paper.loops`); ``closed_forms`` holds the derived conditions;
 ``simulate_linear`` + ``measure_growth`` check the predictions independently;
 ``frequency`` gives the closed-loop frequency responses and margins from the same matrices
 (python-control, imported lazily) and ``continuous`` the paper's eq. (12), (13), (16), (21).
@@ -11,7 +11,6 @@ linear(ised) plant and its eigen summary; ``stability_map`` sweeps two parameter
 from __future__ import annotations
 
 from tddob.analysis import closed_forms, continuous, frequency
-from tddob.analysis.adapt import loop_spec, spec_from
 from tddob.analysis.frequency import (
     FrequencyResponse,
     LoopIO,
@@ -20,7 +19,6 @@ from tddob.analysis.frequency import (
     frequency_response,
     loop_io,
     noise_to_torque_gain,
-    paper_frequency,
     stability_margins,
 )
 from tddob.analysis.linear_sim import LinearRun, measure_growth, simulate_linear
@@ -38,15 +36,15 @@ from tddob.analysis.loops import (
     linearize_scalar,
 )
 from tddob.analysis.maps import MAP_PARAMETERS, StabilityMap, stability_map
-from tddob.analysis.paper import PAPER_GOAL, PAPER_Q0, paper_loops, paper_specs
+from tddob.analysis.spec import loop_spec, spec_from
 
 __all__ = [
-    "ACCEL_SOURCES", "LOOP_CONTROLLERS", "MAP_PARAMETERS", "PAPER_GOAL", "PAPER_Q0",
+    "ACCEL_SOURCES", "LOOP_CONTROLLERS", "MAP_PARAMETERS",
     "LinearPlant", "Linearization", "LoopSpec", "StabilityMap", "LinearRun",
     "closed_loop", "discretize", "eigen_summary", "gravity_stiffness", "linearize",
-    "linearize_scalar", "stability_map", "paper_loops", "paper_specs", "spec_from",
+    "linearize_scalar", "stability_map", "spec_from",
     "loop_spec", "simulate_linear", "measure_growth", "closed_forms", "frequency",
     "continuous", "LoopIO", "FrequencyResponse", "loop_io", "frequency_response",
-    "stability_margins", "noise_to_torque_gain", "disturbance_rejection", "paper_frequency",
+    "stability_margins", "noise_to_torque_gain", "disturbance_rejection",
     "delay_growth",
 ]

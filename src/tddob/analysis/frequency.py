@@ -59,9 +59,8 @@ if TYPE_CHECKING:
 __all__ = [
     "INPUTS", "OUTPUTS", "CHANNELS", "LoopIO", "FrequencyResponse", "loop_io",
     "frequency_grid", "frequency_response", "stability_margins", "noise_to_torque_gain",
-    "disturbance_rejection", "paper_frequency", "plot_bode", "frequency_section",
-    "paper_frequency_section", "format_margins", "format_rows", "delayed_loop",
-    "delay_growth",
+    "disturbance_rejection", "plot_bode", "frequency_section", "format_margins", "format_rows",
+    "delayed_loop", "delay_growth",
 ]
 
 #: exogenous input blocks (each nv wide), in this order
@@ -214,7 +213,7 @@ def _feedback_blocks(A: np.ndarray, Ad: np.ndarray, Bd: np.ndarray) -> tuple[np.
 def loop_io(spec: LoopSpec, plant: LinearPlant) -> LoopIO:
     """The closed loop of ``spec`` with ``plant`` as an input/output system (see module)."""
     if not isinstance(spec, LoopSpec):
-        from tddob.analysis.adapt import spec_from
+        from tddob.analysis.spec import spec_from
 
         spec = spec_from(spec)
     if not isinstance(plant, LinearPlant):
@@ -737,73 +736,6 @@ def disturbance_rejection(spec: Any, plant: LinearPlant, *,
             "peak_f": grid[k].tolist(), "unit": "rad/(N m)"}
 
 
-def paper_frequency(T: float = 1e-3, *, where: str = "goal", figure: bool = False,
-                    D: float = 10.0, Kp: Any = None, Kd: Any = None,
-                    viscous: float | None = None, gravity: str = "linearised"
-                    ) -> dict[str, Any]:
-    """Frequency-domain numbers of the paper's loops, for the report.
-
-    Scenario: as :func:`tddob.analysis.paper_loops` (two_link, M̂ = eq. 24, Kp = 80,
-    Kd = 40, viscous 3 N m s/rad, gravity linearised) at the goal (``where="goal"``) or
-    the initial configuration (``"initial"``); the loops of ``paper_specs`` (PD, TD DOB
-    ideal, TD DOB sensor with eq. 24's M̂ and with the TDE-safe M̂, STD DOB exact and
-    k = 1, 2, 3) plus STD DOB k = 2 with damping ``D`` [N m s/rad] (not in the paper)
-    and TD DOB with the estimated acceleration (velocity difference, 200 rad/s low-pass,
-    TDE-safe M̂). ``Kp``, ``Kd``, ``viscous`` and ``gravity`` default to the paper's
-    (``tddob.paper``: 80, 40, 3 N m s/rad; gravity linearised).
-
-    Returns:
-        ``{"T": T, "q": [..], "where": where, "loops": [row, ...], "figure": Figure or
-        None}`` with one row per loop: ``figure`` (the paper's figure), ``controller``
-        (label), ``stable``, ``noise_to_torque`` (:func:`noise_to_torque_gain`),
-        ``disturbance_rejection`` (:func:`disturbance_rejection`), ``margins``
-        (:func:`stability_margins`), ``one_sample_delay_growth`` (:func:`delay_growth`
-        with one period of actuator delay on both joints [1/s]; None for the ideal
-        TD DOB's algebraic loop). Every number is computed; unstable loops keep their
-        transfer-function values (evaluated on the unit circle) but their ``rms`` is None
-        and their margins carry ``closed_loop_stable: False``. ``figure`` is a Bode-style
-        figure (matplotlib) of all loops when ``figure=True``.
-    """
-    from dataclasses import replace
-
-    from tddob import inertia
-    from tddob.analysis.paper import PAPER_GOAL, PAPER_Q0, paper_specs
-    from tddob.paper import FV, KD, KP
-    from tddob.robot import Robot
-
-    T = val.positive_scalar("T", T)
-    Kp = KP if Kp is None else Kp
-    Kd = KD if Kd is None else Kd
-    viscous = FV if viscous is None else val.nonnegative_scalar("viscous", viscous)
-    where = val.choice("where", where, ("goal", "initial"))
-    D = val.nonnegative_scalar("D", D)
-    robot = Robot.from_name("two_link")
-    Mh = inertia.constant_part(robot)
-    alpha = inertia.tde_safe(robot, Mh)
-    q = PAPER_GOAL if where == "goal" else PAPER_Q0
-    plant = LinearPlant.from_robot(robot, q, viscous=viscous, gravity=gravity)
-    specs = paper_specs(T, Mh, safe_alpha=alpha, Kp=Kp, Kd=Kd)
-    base = specs[0][1]
-    specs += [(f"STD DOB k=2 + damping D={D:g} (not in the paper)",
-               replace(base, controller="stddob", K=2.0, D=D)),
-              (f"TD DOB estimated acceleration, tde_safe M̂ (alpha={alpha:.3g})",
-               replace(base, controller="tddob", accel="estimated", Mhat=alpha * Mh))]
-    rows, responses = [], []
-    for fig, spec in specs:
-        io = loop_io(spec, plant)  # built once, read by each summary
-        noise = noise_to_torque_gain(io, plant)
-        ideal = io.law.acceleration == "ideal"
-        rows.append({"figure": fig, "controller": spec.label, "stable": noise["stable"],
-                     "noise_to_torque": noise,
-                     "disturbance_rejection": disturbance_rejection(io, plant),
-                     "margins": stability_margins(io, plant),
-                     "one_sample_delay_growth": None if ideal else delay_growth(io, plant)})
-        if figure:
-            responses.append(frequency_response(io, plant))
-    return {"T": T, "q": list(q), "where": where, "loops": rows,
-            "figure": plot_bode(responses) if figure else None}
-
-
 # ------------------------------------------------------------- for `tddob analyze --freq`
 def frequency_section(pairs: list[tuple[LoopSpec, LinearPlant]], *,
                       out_dir: str | Path | None = None, stem: str = "bode") -> dict[str, Any]:
@@ -822,31 +754,6 @@ def frequency_section(pairs: list[tuple[LoopSpec, LinearPlant]], *,
     return {"loops": [r.to_dict() for r in responses], "png": png}
 
 
-def paper_frequency_section(Ts: list[float], *, out_dir: str | Path | None = None,
-                            **kw: Any) -> list[dict[str, Any]]:
-    """:func:`paper_frequency` at each T (``tddob analyze two_link --freq``).
-
-    One dict per T as :func:`paper_frequency` returns, with ``figure`` replaced by ``png``
-    (``bode_paper_T<ms>ms.png`` in ``out_dir``, or None without one).
-    """
-    out = []
-    for T in Ts:
-        d = paper_frequency(T, figure=out_dir is not None, **kw)
-        fig = d.pop("figure")
-        d["png"] = None
-        if fig is not None and out_dir is not None:
-            import matplotlib.pyplot as plt
-
-            from tddob.io import atomic_path
-
-            d["png"] = f"bode_paper_T{T * 1e3:g}ms.png"
-            with atomic_path(Path(out_dir) / d["png"]) as tmp:
-                fig.savefig(tmp, dpi=110)
-            plt.close(fig)
-        out.append(d)
-    return out
-
-
 def format_margins(margins: list[dict[str, Any]]) -> str:
     """'GM 6.5 dB, PM 82 deg, DM 208 ms | ...' per joint (inf where no crossover)."""
     def one(m: dict[str, Any]) -> str:
@@ -858,7 +765,8 @@ def format_margins(margins: list[dict[str, Any]]) -> str:
 
 
 def format_rows(rows: list[dict[str, Any]]) -> list[str]:
-    """Text lines for :func:`paper_frequency` rows: margins, noise RMS, disturbance peak."""
+    """Text lines for :func:`tddob.paper.frequency.paper_frequency` rows: margins, noise RMS,
+    disturbance peak."""
     lines = []
     w = max((len(r["figure"]) for r in rows), default=10)
     for r in rows:

@@ -119,7 +119,7 @@ def stability_map(spec: Any, plant: LinearPlant, x: tuple[str, Sequence[float] |
         A :class:`StabilityMap`.
     """
     if not isinstance(spec, LoopSpec):
-        from tddob.analysis.adapt import spec_from
+        from tddob.analysis.spec import spec_from
 
         spec = spec_from(spec)
     names = []

@@ -62,9 +62,9 @@ def add_robot_arguments(p: argparse.ArgumentParser, *, positional: bool = True,
 
 
 def robot_from_args(args: argparse.Namespace, spec: str | None = None) -> Any:
-    """:func:`tddob.load.load_robot` of ``spec`` (default ``args.robot``) with the
+    """:func:`tddob.model.load.load_robot` of ``spec`` (default ``args.robot``) with the
     command's ``--package-dir`` and ``--lock``."""
-    from tddob.load import load_robot
+    from tddob.model.load import load_robot
 
     return load_robot(args.robot if spec is None else spec,
                       package_dirs=getattr(args, "package_dir", None),

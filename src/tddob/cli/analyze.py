@@ -151,7 +151,8 @@ def _vec(x: list[float]) -> Any:
 
 
 def run(args: argparse.Namespace) -> int:
-    from tddob.analysis import LinearPlant, LoopSpec, linearize, paper_loops, stability_map
+    from tddob.analysis import LinearPlant, LoopSpec, linearize, stability_map
+    from tddob.paper.loops import paper_loops
 
     if not 2 <= args.n <= _MAX_N:
         raise ConfigError(f"--n: expected 2 to {_MAX_N} grid points per map axis, got {args.n}")
@@ -173,7 +174,7 @@ def run(args: argparse.Namespace) -> int:
 
         args.controller, inline = parse_controller(args.controller)
         params = {**_params([f"{k}={v}" for k, v in inline.items()]), **params}
-    from tddob.analysis.paper import default_configuration, runs_paper_loops
+    from tddob.paper.loops import default_configuration, runs_paper_loops
 
     paper = runs_paper_loops(args.robot, args.controller, paper=args.paper)
     if paper:
@@ -202,7 +203,8 @@ def run(args: argparse.Namespace) -> int:
                       f"{r['where']:<9} {qs:<17} {r['rho']:9.6f} {r['growth']:12.4g} "
                       f"{r['freq']:7.1f}  {verdict}")
         if args.freq:
-            from tddob.analysis.frequency import format_rows, paper_frequency_section
+            from tddob.analysis.frequency import format_rows
+            from tddob.paper.frequency import paper_frequency_section
 
             report["paper_frequency"] = paper_frequency_section(
                 Ts, out_dir=out_dir, gravity=grav, Kp=Kp, Kd=Kd,
@@ -228,8 +230,8 @@ def run(args: argparse.Namespace) -> int:
         plant = LinearPlant.scalar(args.m, args.b if args.b is not None else 0.0)
         Mhat: Any = np.array([[args.alpha * args.mhat_scalar]])
     else:
-        from tddob import inertia
         from tddob.cli import robot_from_args
+        from tddob.model import inertia
         robot = robot_from_args(args)
         q: Any = args.q if args.q is not None else default_configuration(robot)
         visc = _vec(args.viscous) if args.b is None else args.b

@@ -53,9 +53,9 @@ def register(sub: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from tddob import catalog
     from tddob.cli import emit_json
     from tddob.compare import compare_many
+    from tddob.model import catalog
 
     if args.all == (args.robot is not None):
         raise ConfigError("robot: give one ROBOT or --all (not both, not neither)")

@@ -28,10 +28,10 @@ def register(sub: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from tddob import catalog, urdf_edit
     from tddob.cli import emit_json, robot_from_args
     from tddob.errors import ConfigError
     from tddob.io import write_text
+    from tddob.model import catalog, urdf_edit
 
     robot = robot_from_args(args)
     src = catalog.entry(args.robot).path() if args.robot in catalog.CATALOG else args.robot
@@ -41,7 +41,7 @@ def run(args: argparse.Namespace) -> int:
         xml = urdf_edit.add_payload(src, link=args.link, mass=args.payload, com=args.com)
     else:
         xml = urdf_edit.scale_inertia(src, args.scale)
-    from tddob.robot import Robot
+    from tddob.model.robot import Robot
 
     edited = Robot.from_urdf(xml, package_dirs=list(robot.package_dirs),
                              locked_joints=list(robot.locked_joints))

@@ -26,20 +26,20 @@ def register(sub: Any) -> None:
 
 def load_robot(spec: str, package_dirs: list[str] | None = None,
                locked: list[str] | None = None) -> Any:
-    """Deprecated: :func:`tddob.load.load_robot` (the one loader; locks add to a catalog
+    """Deprecated: :func:`tddob.model.load.load_robot` (the one loader; locks add to a catalog
     arm's own)."""
     import warnings
 
-    from tddob.load import load_robot as load
+    from tddob.model.load import load_robot as load
 
-    warnings.warn("tddob.cli.inspect.load_robot is deprecated; use tddob.load.load_robot",
+    warnings.warn("tddob.cli.inspect.load_robot is deprecated; use tddob.model.load.load_robot",
                   DeprecationWarning, stacklevel=2)
     return load(spec, package_dirs=package_dirs, locked_joints=locked)
 
 
 def inspect_robot(robot: Any, *, samples: int | None = None, seed: int = 0) -> dict[str, Any]:
-    """Moved: :func:`tddob.inertia.inspect_robot` (library code, not CLI code)."""
-    from tddob.inertia import inspect_robot as inspect
+    """Moved: :func:`tddob.model.inertia.inspect_robot` (library code, not CLI code)."""
+    from tddob.model.inertia import inspect_robot as inspect
 
     return inspect(robot, samples=samples, seed=seed)
 
@@ -57,7 +57,7 @@ def run(args: argparse.Namespace) -> int:
     from tddob.cli import robot_from_args
 
     robot = robot_from_args(args)
-    from tddob import inertia
+    from tddob.model import inertia
 
     info = inertia.inspect_robot(robot, samples=args.samples, seed=args.seed)
     if args.json:

@@ -30,7 +30,7 @@ def register(sub: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from tddob.cli import emit_json
-    from tddob.reproduce import reproduce
+    from tddob.paper.reproduce import reproduce
 
     res = reproduce(args.out, T=args.T, other_T=tuple(args.other_T), progress=not args.json,
                     recommend_controller=not args.no_recommend, substeps=args.substeps)

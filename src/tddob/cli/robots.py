@@ -14,9 +14,9 @@ def register(sub: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from tddob import catalog
     from tddob.cli import emit_json
-    from tddob.robot import Robot
+    from tddob.model import catalog
+    from tddob.model.robot import Robot
 
     rows: list[dict[str, Any]] = []
     for name in catalog.robot_names():

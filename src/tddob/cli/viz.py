@@ -72,10 +72,10 @@ def run(args: argparse.Namespace) -> int:
 def _result_robot(args: argparse.Namespace, meta: dict[str, Any]) -> Any:
     """The Result's robot: ``--robot``, else its scenario's (name or URDF path, package
     folders, locks), else its catalog name; a robot it cannot find asks for --robot."""
-    from tddob import catalog
     from tddob.cli import robot_from_args
     from tddob.errors import UnknownNameError
-    from tddob.load import load_robot
+    from tddob.model import catalog
+    from tddob.model.load import load_robot
 
     if args.robot:
         return robot_from_args(args, args.robot)

@@ -14,7 +14,7 @@ name                      law                                              needs
 ``dob``                   M̂ Ū + d̂, d̂ = Q(s)[tau - M̂ s v] (Ohnishi)          no
 ========================  ===============================================  ==========
 
-No module here imports ``tddob.robot`` at run time: the two oracles are *given* a Robot.
+No module here imports ``tddob.model.robot`` at run time: the two oracles are *given* a Robot.
 """
 
 from __future__ import annotations
@@ -37,7 +37,7 @@ from tddob.controllers.td_dob import TDDOB, TDDOBSpec
 from tddob.errors import ConfigError, UnknownNameError, closest_first
 
 if TYPE_CHECKING:
-    from tddob.robot import Robot
+    from tddob.model.robot import Robot
 
 __all__ = [
     "Controller", "Measurement", "ReferenceSample",

@@ -11,7 +11,7 @@ Arrays: last axis = joints; ``(nv,)`` for one arm, ``(B, nv)`` for a batch. ``G`
 hot path (:func:`apply_gain`) writes into preallocated buffers: no allocation, no
 validation.
 
-This module imports nothing of ``tddob.robot`` (see ``base``: the information barrier).
+This module imports nothing of ``tddob.model.robot`` (see ``base``: the information barrier).
 """
 
 from __future__ import annotations
@@ -187,7 +187,8 @@ def check_tau_limit(tau_limit: Any, nv: int) -> np.ndarray | None:
 
 
 def check_robot(robot: Any, nv: int) -> None:
-    """An oracle's Robot (duck-typed: this package never imports tddob.robot) with ``nv`` joints."""
+    """An oracle's Robot (duck-typed: this package never imports tddob.model.robot) with
+    ``nv`` joints."""
     if not all(hasattr(robot, a) for a in ("model", "nv", "mass_matrix", "nonlinear_effects")):
         raise ConfigError(f"robot: expected a tddob Robot, got {type(robot).__name__}")
     if robot.nv != nv:

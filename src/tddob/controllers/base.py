@@ -4,7 +4,7 @@ This module is the information barrier (see ARCHITECTURE.md). A controller is bu
 from a spec (a frozen dataclass holding only what a real controller has: M̂, gains, the
 sampling time T, K, torque limits) and is stepped with a :class:`Measurement` and a
 :class:`ReferenceSample`. It never receives the Robot, M(q) or h(q, v); nothing in
-``tddob.controllers`` imports ``tddob.robot`` except the two labelled oracles.
+``tddob.controllers`` imports ``tddob.model.robot`` except the two labelled oracles.
 
 Coordinates: every array here is in *joint coordinates*, shape ``(nv,)`` for one arm or
 ``(B, nv)`` for a batch of B arms (last axis = joints). For revolute and prismatic

@@ -21,7 +21,7 @@ from tddob.controllers.base import AccelerationInput, Measurement, ReferenceSamp
 from tddob.errors import ShapeError
 
 if TYPE_CHECKING:
-    from tddob.robot import Robot
+    from tddob.model.robot import Robot
 
 __all__ = ["ComputedTorqueSpec", "ComputedTorque", "outer_loop"]
 

@@ -26,7 +26,7 @@ from tddob.controllers.std_dob import _check_std_options, std_dob_torque
 from tddob.errors import ShapeError
 
 if TYPE_CHECKING:
-    from tddob.robot import Robot
+    from tddob.model.robot import Robot
 
 __all__ = ["STDDOBExactSpec", "STDDOBExact"]
 

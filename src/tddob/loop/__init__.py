@@ -8,10 +8,11 @@
 * :mod:`tddob.loop.batched`: B arms on (B, nv) arrays (:func:`simulate_batch`).
 
 ``simulate(..., loop="auto" | "reference" | "fused")`` picks the single-arm strategy;
-``metadata["loop"]`` records the one that ran.
+``metadata["loop"]`` records the one that ran; ``simulate_batch`` runs B arms at once.
 """
 
+from tddob.loop.batched import BatchResult, simulate_batch
 from tddob.loop.config import LOOPS, LoopConfig
 from tddob.loop.single import simulate
 
-__all__ = ["simulate", "LoopConfig", "LOOPS"]
+__all__ = ["simulate", "simulate_batch", "BatchResult", "LoopConfig", "LOOPS"]

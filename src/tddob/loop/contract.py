@@ -44,15 +44,15 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
-from tddob.load import robot_source
 from tddob.loop.config import LoopConfig
 from tddob.loop.outcome import assess, joint_units, velocity_violations
+from tddob.model.load import robot_source
 from tddob.result import Result, package_versions
 
 __all__ = ["Arm", "Log", "LOG_FIELDS", "solve_ideal_loop", "divergence", "finish",
            "spec_dict", "progress_bar", "warn_ideal_saturation", "velocity_violations"]
 
-log = logging.getLogger("tddob.simulation")
+log = logging.getLogger("tddob.loop")
 
 #: the logged (rows, nv) fields, in Result order (d_hat is added when the controller has one)
 LOG_FIELDS = ("theta", "v", "a", "tau_cmd", "tau_applied", "q_ref", "v_ref", "a_ref",

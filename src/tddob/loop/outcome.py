@@ -62,9 +62,9 @@ def velocity_violations(t: np.ndarray, v: np.ndarray, limits: np.ndarray,
 def _verdict(arrays: dict[str, np.ndarray], robot: Any, plant: Any, reference: Any,
              metadata: dict[str, Any], diverged_at: float | None,
              controller: Any = None) -> dict[str, Any]:
-    """tddob.verdict's run_verdict as a metadata dict (with its one-line text), the
+    """tddob.judgment.verdict's run_verdict as a metadata dict (with its one-line text), the
     prediction at the reference's final configuration."""
-    from tddob.verdict import run_verdict
+    from tddob.judgment.verdict import run_verdict
 
     ref = new_sample(robot.nv)
     reference.sample(metadata["n_steps"] * metadata["T"], ref)
@@ -87,9 +87,10 @@ def _joint_units(robot: Any) -> list[str]:
 
 def _explain(message: str, arrays: dict[str, np.ndarray], robot: Any,
              metadata: dict[str, Any]) -> str:
-    """A divergence message with the likely cause the analysis sees (tddob.verdict.diagnose)
-    at the configurations the run passed (at most 50 of its rows, and the final reference)."""
-    from tddob.verdict import diagnose
+    """A divergence message with the likely cause the analysis sees
+    (tddob.judgment.verdict.diagnose) at the configurations the run passed (at most 50 of
+    its rows, and the final reference)."""
+    from tddob.judgment.verdict import diagnose
 
     theta = arrays["theta"]
     rows = theta[:: max(1, len(theta) // 50)]

@@ -29,6 +29,7 @@ from pathlib import Path
 from typing import Any
 
 from tddob.errors import ConfigError
+from tddob.io import toml_loads
 from tddob.scenario import (
     _PARAM_SHORTCUTS,
     DEFAULTS,
@@ -143,7 +144,7 @@ class Sweep:
         batch_size: cases per task, and rows per part file of the store (>= 1).
         analysis: predict each case's stability with ``tddob.analysis`` (stored per row).
         batched: step the compatible cases of a batch together with
-            ``tddob.batch.simulate_batch`` (equal to one-by-one runs to ~1e-15; False runs
+            ``tddob.loop.batched.simulate_batch`` (equal to one-by-one runs to ~1e-15; False runs
             each case with ``tddob.simulate``, bitwise reproducible whatever the batching).
         description: free text.
         duplicates: how many expanded cases were dropped as duplicates of earlier ones.
@@ -238,24 +239,6 @@ class Sweep:
                 "duplicates": self.duplicates}
 
 
-def _toml_loads(text: str) -> dict[str, Any]:
-    try:
-        import tomllib
-    except ModuleNotFoundError:  # Python 3.10
-        try:
-            import tomli as tomllib
-        except ModuleNotFoundError as e:
-            from tddob.errors import DependencyMissingError
-
-            raise DependencyMissingError("reading a sweep file on Python 3.10 needs tomli "
-                                         "(pip install 'tddob[dask]' or pip install tomli)"
-                                         ) from e
-    try:
-        return tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
-        raise ConfigError(f"sweep file: not valid TOML: {e}") from e
-
-
 def load_sweep(path: str | Path) -> Sweep:
     """Read a sweep TOML file (see docs/sweeps.md); its name defaults to the file stem."""
     p = Path(path)
@@ -263,7 +246,7 @@ def load_sweep(path: str | Path) -> Sweep:
         text = p.read_text(encoding="utf-8")
     except OSError as e:
         raise ConfigError(f"sweep file: cannot read {p}: {e.strerror or e}") from e
-    config = _toml_loads(text)
+    config = toml_loads(text, "sweep file")
     config.setdefault("sweep", {})
     if isinstance(config["sweep"], dict):
         config["sweep"].setdefault("name", p.stem)

@@ -115,20 +115,20 @@ def _simulate_group(built: Sequence[BuiltCase], *, batched: bool = True
                     ) -> list[tuple[Any, float]]:
     """(Result or the exception raised, wall seconds) of cases that share one robot.
 
-    With ``batched``, cases that share what :func:`tddob.batch.simulate_batch` needs
+    With ``batched``, cases that share what :func:`tddob.loop.batched.simulate_batch` needs
     shared (T, duration, substeps, integrator, bounds, the controller's acceleration
     input) are stepped together (equal to one-by-one :func:`tddob.simulate` to ~1e-15;
     each case's wall time is the batch's divided by its size). A batch that raises is
     run again case by case, so one bad case stays one error row. The others, and every
     case without ``batched``, run one by one.
     """
-    from tddob.simulation import simulate
+    from tddob.loop import simulate
 
     out: list[tuple[Any, float] | None] = [None] * len(built)
     simulate_batch: Any = None
     if batched and len(built) > 1:
         try:
-            from tddob.batch import simulate_batch
+            from tddob.loop.batched import simulate_batch
         except ImportError:  # pragma: no cover - the batched rollout is optional here
             simulate_batch = None
     if simulate_batch is not None:
@@ -185,7 +185,7 @@ def run_batch(cases: Sequence[Mapping[str, Any]], ids: Sequence[str], indices: S
         ids: their case ids.  indices: their positions in the sweep.
         sweep: the sweep's name (a column).
         analysis: add the linear prediction (:func:`predict`) to every row.
-        batched: step compatible cases together (:func:`tddob.batch.simulate_batch`).
+        batched: step compatible cases together (:func:`tddob.loop.batched.simulate_batch`).
     """
     versions = _versions()
     rows: list[dict[str, Any] | None] = [None] * len(cases)

@@ -45,7 +45,7 @@ class SweepSummary:
             parameters (one panel per combination).
         table: one dict per (facets, x, y) cell: n, ok, diverged, error, success_rate,
             pred_stable_rate, agreement, growing (completed runs whose error envelope
-            grows, see tddob.verdict), mean rms_error per joint over the ok rows.
+            grows, see tddob.judgment.verdict), mean rms_error per joint over the ok rows.
         agreement: rate, n, the confusion counts, and the same over the decisive rows.
         plots: files written.
     """

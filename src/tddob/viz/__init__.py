@@ -40,7 +40,7 @@ from tddob.errors import ConfigError, DependencyMissingError, ShapeError
 from tddob.viz._server import meshcat_server
 
 if TYPE_CHECKING:
-    from tddob.robot import Robot
+    from tddob.model.robot import Robot
 
 __all__ = ["animate", "pose", "Playback", "set_camera", "fit_camera", "frame_indices",
            "meshcat_server", "DEFAULT_FOV", "DEFAULT_DIRECTION"]
@@ -268,7 +268,7 @@ def set_camera(viewer: Any, position: Sequence[float] | np.ndarray,
 
 
 def _check_robot(robot: Any) -> None:
-    from tddob.robot import Robot
+    from tddob.model.robot import Robot
 
     if not isinstance(robot, Robot):
         raise ConfigError(f"robot: expected a tddob Robot, got {type(robot).__name__}")

@@ -24,7 +24,7 @@ from tddob.errors import DependencyMissingError, MeshPathError, URDFError
 if TYPE_CHECKING:
     import pinocchio as pin
 
-    from tddob.robot import Robot
+    from tddob.model.robot import Robot
 
 __all__ = ["MeshPart", "VisualObject", "visual_model", "load_visuals"]
 
@@ -81,7 +81,7 @@ def visual_model(robot: Robot) -> pin.GeometryModel:
     """
     import pinocchio as pin
 
-    from tddob.urdf_check import ParserFailure, pinocchio_call, resolve_meshes
+    from tddob.model.urdf_check import ParserFailure, pinocchio_call, resolve_meshes
 
     # every mesh path is resolved (and refused if it leaves the robot's folders) before
     # Pinocchio/coal/assimp open anything: they get absolute, symlink-free paths only
@@ -100,7 +100,7 @@ def visual_model(robot: Robot) -> pin.GeometryModel:
 
 def load_visuals(robot: Robot, geom_model: pin.GeometryModel | None = None) -> list[VisualObject]:
     """Every visual of ``robot`` as triangle meshes (mesh files read once each)."""
-    from tddob.urdf_check import mesh_roots
+    from tddob.model.urdf_check import mesh_roots
 
     gm = visual_model(robot) if geom_model is None else geom_model
     src = robot.source

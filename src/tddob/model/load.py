@@ -30,7 +30,7 @@ _cache: dict[tuple[Any, ...], Any] = {}
 
 def looks_like_path(spec: str) -> bool:
     """True when ``spec`` is read as a URDF path rather than a catalog name."""
-    from tddob import catalog
+    from tddob.model import catalog
 
     if spec in catalog.CATALOG:
         return False
@@ -42,7 +42,7 @@ def _joint_names(source: Any) -> list[str] | None:
     """The URDF's joint names (None when it cannot be parsed: the loader will say why)."""
     import xml.etree.ElementTree as ET
 
-    from tddob.urdf_check import read_urdf
+    from tddob.model.urdf_check import read_urdf
 
     try:
         root = ET.fromstring(read_urdf(source).xml)
@@ -67,7 +67,7 @@ def _check_locks(spec: str, source: Any, locks: Sequence[str]) -> None:
 
 def load_robot(spec: Any, *, package_dirs: Sequence[str] | None = None,
                locked_joints: Sequence[str] | None = None, cache: bool = False) -> Any:
-    """A :class:`~tddob.robot.Robot` from a catalog name or a URDF path.
+    """A :class:`~tddob.model.robot.Robot` from a catalog name or a URDF path.
 
     Args:
         spec: a catalog name or a URDF file path.
@@ -82,8 +82,8 @@ def load_robot(spec: Any, *, package_dirs: Sequence[str] | None = None,
         URDFError: a URDF that cannot be loaded (a subclass names the element).
         ConfigError: malformed arguments.
     """
-    from tddob import catalog
-    from tddob.robot import Robot
+    from tddob.model import catalog
+    from tddob.model.robot import Robot
 
     if not isinstance(spec, str) or not spec:
         raise ConfigError(f"robot: expected a catalog name or a URDF path, got {spec!r}")
@@ -115,7 +115,7 @@ def robot_source(robot: Any) -> dict[str, Any]:
     """What :func:`load_robot` needs to load ``robot`` again: ``{"robot": its catalog name,
     or its URDF file path (absolute), or None for a URDF given as text, "package_dirs",
     "locked_joints"}`` (a Result's ``metadata["robot_source"]``: ``tddob viz`` reads it)."""
-    from tddob import catalog
+    from tddob.model import catalog
 
     path = getattr(getattr(robot, "source", None), "path", None)
     spec: str | None

@@ -19,7 +19,7 @@ looking at any result:
   quadrature encoder), so 2 pi / (16384 N) at the joint, with 0.1 count edge jitter;
   velocity by backward difference of the encoder (an encoder-only experiment);
 * TD DOB: the acceleration from the encoder (second difference through a 200 rad/s
-  first-order low-pass, as in :mod:`tddob.noise_study`) with the same diagonal M̂.
+  first-order low-pass, as in :mod:`tddob.paper.noise_study`) with the same diagonal M̂.
 """
 
 from __future__ import annotations
@@ -59,7 +59,7 @@ LAWS: dict[str, tuple[str, str, dict[str, Any]]] = {
 
 
 def robot() -> Any:
-    from tddob.robot import Robot
+    from tddob.model.robot import Robot
 
     return Robot.from_name(ROBOT)
 
@@ -80,8 +80,8 @@ def _gear_ratios(rb: Any) -> np.ndarray:
 def run_section6(T: float = 1e-3, *, seeds: Sequence[int] = SEEDS,
                  duration: float = DURATION) -> dict[str, list[Any]]:
     """law -> the Results of its seeds (one batch per law)."""
-    from tddob.batch import simulate_batch
     from tddob.controllers import build
+    from tddob.loop.batched import simulate_batch
     from tddob.paper import KD, KP, default_substeps
     from tddob.plant import Friction, Plant, Sensors
     from tddob.references import Step
@@ -104,7 +104,7 @@ def run_section6(T: float = 1e-3, *, seeds: Sequence[int] = SEEDS,
 
 def _law_metrics(results: Sequence[Any], vlim: np.ndarray, tlim: np.ndarray) -> dict[str, Any]:
     """Worst seed: RMS error per joint [rad], max |e| over the last second [rad], peaks."""
-    from tddob.noise_study import chatter
+    from tddob.paper.noise_study import chatter
 
     rms, last, vmax, tmax, sat, chat = [], [], [], [], [], []
     diverged = False
@@ -132,7 +132,7 @@ def _law_metrics(results: Sequence[Any], vlim: np.ndarray, tlim: np.ndarray) -> 
 def evaluate_section6(runs: dict[str, list[Any]], T: float, *,
                       mechanism: str = "") -> dict[str, Any]:
     """Claim C8 with its computed verdict."""
-    from tddob.report import NOT_REPRODUCED, REPRODUCED, _r
+    from tddob.paper.claims import NOT_REPRODUCED, REPRODUCED, rounded
 
     rb = robot()
     move = np.abs(np.subtract(Q_GOAL, Q0))
@@ -161,7 +161,7 @@ def evaluate_section6(runs: dict[str, list[Any]], T: float, *,
                           f"diverges, per joint the RMS errors are within a factor "
                           f"{COMPARABLE_RATIO:g} of each other, and both settle (max |e| over "
                           f"the last second <= {SETTLED_BAND:.0%} of the move)"),
-            "numbers": {k: _r(v) for k, v in numbers.items()},
+            "numbers": {k: rounded(v) for k, v in numbers.items()},
             "verdict": REPRODUCED if ok else NOT_REPRODUCED, "mechanism": mechanism}
 
 
@@ -190,22 +190,22 @@ def _draw_row(axes: Any, runs: dict[str, list[Any]], what: str) -> None:
 
 def figure12(runs: dict[str, list[Any]], path: Any = None) -> Any:
     """Fig. 12: tracking by TD and STD DOB on desktop_two_link (seed 0)."""
-    from tddob.report import _fig, _save
+    from tddob.plotting import save, subplots
 
-    fig, axes = _fig()
+    fig, axes = subplots()
     _draw_row(axes[0], runs, "q")
     for j in range(2):
         axes[0, j].set_title(f"({'ab'[j]}) Joint {j + 1}", fontsize=9)
     fig.suptitle("Fig. 12 (simulated experiment): desktop_two_link, M̂ = diag(0.3, 0.5), k = 1, "
                  "saturation on, motor encoders")
-    return _save(fig, path)
+    return save(fig, path)
 
 
 def figure13(runs: dict[str, list[Any]], path: Any = None) -> Any:
     """Fig. 13: tracking errors by TD and STD DOB (seed 0), full scale and a zoom."""
-    from tddob.report import _fig, _save
+    from tddob.plotting import save, subplots
 
-    fig, axes = _fig(2, 2, size=(10, 6.4))
+    fig, axes = subplots(2, 2, size=(10, 6.4))
     _draw_row(axes[0], runs, "e")
     _draw_row(axes[1], runs, "e")
     for j in range(2):
@@ -214,13 +214,13 @@ def figure13(runs: dict[str, list[Any]], path: Any = None) -> Any:
         axes[1, j].set_xlim(1.0, None)
         axes[1, j].set_ylim(-0.2, 0.2)
     fig.suptitle("Fig. 13 (simulated experiment): tracking errors, M̂ = diag(0.3, 0.5), k = 1")
-    return _save(fig, path)
+    return save(fig, path)
 
 
 def mechanism(T: float) -> str:
     """What the exact discrete analysis says about both loops on desktop_two_link."""
-    from tddob import inertia
     from tddob.analysis import LinearPlant, LoopSpec, closed_loop, eigen_summary
+    from tddob.model import inertia
     from tddob.paper import KD, KP
 
     rb = robot()

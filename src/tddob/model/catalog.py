@@ -95,11 +95,11 @@ def entry(name: str) -> CatalogEntry:
 
 def project_robots_dir() -> Path:
     """tddob's own robots folder (inside a wheel, or the source tree's ``robots/``)."""
-    here = Path(__file__).resolve().parent
-    packaged = here / "_robots"
+    package = Path(__file__).resolve().parents[1]  # src/tddob (or the installed tddob)
+    packaged = package / "_robots"
     if packaged.is_dir():
         return packaged
-    return here.parents[1] / "robots"
+    return package.parents[1] / "robots"
 
 
 @functools.lru_cache(maxsize=1)

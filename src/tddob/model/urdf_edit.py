@@ -3,7 +3,7 @@
 ``Robot.with_payload`` / ``with_scaled_inertia`` edit the Pinocchio model in memory; this
 module makes the same variants as URDF text, for other tools (a physics engine, a real
 controller's model) and as an independent check of the in-memory variants (the tests
-compare M(q) of both). The input is read through :func:`tddob.urdf_check.read_urdf`
+compare M(q) of both). The input is read through :func:`tddob.model.urdf_check.read_urdf`
 (no DTD, no entities, size limit).
 
 The edit is surgical: only the ``<inertial>`` elements it changes are rewritten, through
@@ -34,7 +34,7 @@ def _load(path_or_xml: str | Path) -> Any:
     """The URDF's lxml root (comments kept, blank text dropped so the output re-indents)."""
     import lxml.etree as etree
 
-    from tddob.urdf_check import read_urdf
+    from tddob.model.urdf_check import read_urdf
 
     source = read_urdf(path_or_xml)
     parser = etree.XMLParser(resolve_entities=False, load_dtd=False, no_network=True,

@@ -3,7 +3,7 @@
 Nothing here is written by hand: every verdict is computed from the runs by the
 criteria below (each criterion is stated in the report next to its numbers), and the
 "mechanism" of each claim comes from ``tddob.analysis`` (the exact discrete closed loop)
-and ``tddob.inertia.tde_condition``.
+and ``tddob.model.inertia.tde_condition``.
 
 Verdicts: ``reproduced``; ``not reproduced``; ``reproduced only under the idealisation``
 (holds for the ``ideal`` acceleration reading, which a sampled controller cannot have,
@@ -21,17 +21,22 @@ from typing import Any
 
 import numpy as np
 
-from tddob import paper
+from tddob.paper import runs
+from tddob.paper.claims import (
+    IDEAL_ONLY,
+    NOT_REPRODUCED,
+    REPRODUCED,
+    VERDICTS,
+    WINDOW_ONLY,
+    rounded,
+    verdict_of,
+)
+from tddob.plotting import bin_max, save, subplots
 
 __all__ = ["REPRODUCED", "NOT_REPRODUCED", "IDEAL_ONLY", "WINDOW_ONLY", "VERDICTS",
            "window", "run_metrics", "evaluate_claims", "verdict_of", "write_outputs",
            "SS_BAND", "ZERO_BAND", "OSC_OVERSHOOT"]
 
-REPRODUCED = "reproduced"
-NOT_REPRODUCED = "not reproduced"
-IDEAL_ONLY = "reproduced only under the idealisation"
-WINDOW_ONLY = "reproduced only within the paper's time window"
-VERDICTS = (REPRODUCED, NOT_REPRODUCED, IDEAL_ONLY, WINDOW_ONLY)
 
 #: a "clear" or "compensated" error is judged against 2 % of the move (the settling band)
 SS_BAND = 0.02
@@ -103,38 +108,12 @@ def run_metrics(result: Any, horizon: float) -> list[dict[str, Any]]:
 
 
 # ------------------------------------------------------------------------------- claims
-def verdict_of(window_ok: bool, long_ok: bool, *, ideal_ok: bool | None = None) -> str:
-    """The verdict from "holds over 5 s", "holds over 20 s" and (TD DOB) the ideal reading."""
-    if window_ok and long_ok:
-        return REPRODUCED
-    if window_ok:
-        return WINDOW_ONLY
-    if ideal_ok:
-        return IDEAL_ONLY
-    return NOT_REPRODUCED
-
-
 def _col(rows: Sequence[Mapping[str, Any]], key: str) -> np.ndarray:
     return np.array([r[key] for r in rows], dtype=float)
 
 
 def _any_div(rows: Sequence[Mapping[str, Any]]) -> bool:
     return any(r["diverged"] for r in rows)
-
-
-def _r(x: Any) -> Any:
-    """Numbers to 6 significant digits (non-finite -> None), through arrays, lists, dicts."""
-    if isinstance(x, np.ndarray):
-        return [_r(v) for v in x.tolist()]
-    if isinstance(x, (list, tuple)):
-        return [_r(v) for v in x]
-    if isinstance(x, dict):
-        return {k: _r(v) for k, v in x.items()}
-    if isinstance(x, np.floating):
-        x = float(x)
-    if isinstance(x, float):
-        return float(f"{x:.6g}") if math.isfinite(x) else None
-    return x
 
 
 def evaluate_claims(m5: Mapping[str, Sequence[Mapping[str, Any]]],
@@ -153,14 +132,14 @@ def evaluate_claims(m5: Mapping[str, Sequence[Mapping[str, Any]]],
             k = 1 run (C6: the law really is an accumulator).
         mechanisms: claim id -> text from the analysis (added to each claim).
     """
-    s = np.asarray(paper.steps() if step is None else step, dtype=float)
+    s = np.asarray(runs.steps() if step is None else step, dtype=float)
     mech = dict(mechanisms or {})
     claims: list[dict[str, Any]] = []
 
     def add(cid: str, text: str, figure: str, criterion: str, numbers: dict[str, Any],
             verdict: str) -> None:
         claims.append({"id": cid, "claim": text, "figure": figure, "criterion": criterion,
-                       "numbers": {k: _r(v) for k, v in numbers.items()}, "verdict": verdict,
+                       "numbers": {k: rounded(v) for k, v in numbers.items()}, "verdict": verdict,
                        "mechanism": mech.get(cid, "")})
 
     # C1: PD leaves clear errors in both joints
@@ -274,24 +253,6 @@ def evaluate_claims(m5: Mapping[str, Sequence[Mapping[str, Any]]],
 
 
 # ------------------------------------------------------------------------------ figures
-def _fig(nrows: int = 1, ncols: int = 2, size: tuple[float, float] = (10, 3.6)) -> Any:
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=size, layout="constrained")
-    return fig, fig.subplots(nrows, ncols, squeeze=False)
-
-
-def _save(fig: Any, path: Path | None) -> Any:
-    """Write ``fig`` to ``path`` atomically and return the path; without a path, the Figure."""
-    from tddob.io import atomic_path
-
-    if path is None:
-        return fig
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=110)
-    return path
-
-
 #: line styles / markers cycled over the series of one figure (every curve visible)
 _STYLES = (("C0", "-", "o"), ("C3", "--", "s"), ("C2", "-.", "^"), ("C1", ":", "v"))
 
@@ -320,13 +281,13 @@ def _envelope_or_line(ax: Any, t: np.ndarray, y: np.ndarray, style: tuple[str, s
 
 
 def figure_tracking(results: Mapping[str, Any], keys: Sequence[str], title: str,
-                    path: Path | None = None, horizon: float = paper.HORIZON) -> Any:
+                    path: Path | None = None, horizon: float = runs.HORIZON) -> Any:
     """Joint 1 and joint 2, desired vs actual, one row per run (the Figure if no path).
 
     Each run has its own row (no curve hides another); a run that oscillates faster than
     the axis can draw is shown as its min-max envelope."""
-    fig, axes = _fig(len(keys), 2, size=(10, 2.9 * len(keys) + 0.6))
-    labels = {r.key: r.label for r in paper.RUNS}
+    fig, axes = subplots(len(keys), 2, size=(10, 2.9 * len(keys) + 0.6))
+    labels = {r.key: r.label for r in runs.RUNS}
     for i, key in enumerate(keys):
         w = window(results[key], horizon)
         for j in range(2):
@@ -344,18 +305,18 @@ def figure_tracking(results: Mapping[str, Any], keys: Sequence[str], title: str,
             ax.set_ylabel("position [rad]")
             ax.set_xlim(0, horizon)
             ax.grid(alpha=0.3)
-            lo, hi = min(paper.Q0[j], paper.Q_GOAL[j]), max(paper.Q0[j], paper.Q_GOAL[j])
+            lo, hi = min(runs.Q0[j], runs.Q_GOAL[j]), max(runs.Q0[j], runs.Q_GOAL[j])
             pad = 0.6 * (hi - lo)
             ax.set_ylim(lo - pad, hi + pad)
         axes[i, 0].legend(fontsize=7, loc="lower right")
     fig.suptitle(title)
-    return _save(fig, path)
+    return save(fig, path)
 
 
 def figure_friction(result: Any, path: Path | None = None,
-                    horizon: float = paper.HORIZON) -> Any:
+                    horizon: float = runs.HORIZON) -> Any:
     """The paper's Fig. 6 from a run (the Figure if no path)."""
-    fig, axes = _fig()
+    fig, axes = subplots()
     w = window(result, horizon)
     for j in range(2):
         ax = axes[0, j]
@@ -365,20 +326,18 @@ def figure_friction(result: Any, path: Path | None = None,
         ax.set_ylabel("friction torque [N m]")
         ax.grid(alpha=0.3)
     fig.suptitle("Fig. 6: friction torque f = 5 sgn(q̇) + 3 q̇ at the sampling instants (PD run)")
-    return _save(fig, path)
+    return save(fig, path)
 
 
 def figure_errors(results: Mapping[str, Any], path: Path | None = None,
-                  horizon: float = paper.HORIZON, title: str = "Tracking error") -> Any:
+                  horizon: float = runs.HORIZON, title: str = "Tracking error") -> Any:
     """max |e| per 50 ms (the upper envelope: an oscillation is drawn by its size, not as a
     solid band) on a log scale, PD/TD DOB and STD DOB on separate rows."""
-    from tddob.large_amplitude import bin_max
-
-    labels = {r.key: r.label for r in paper.RUNS}
+    labels = {r.key: r.label for r in runs.RUNS}
     groups = [[k for k in results if not k.startswith("stddob")],
               [k for k in results if k.startswith("stddob")]]
     groups = [g for g in groups if g]
-    fig, axes = _fig(len(groups), 2, size=(11, 3.6 * len(groups) + 0.4))
+    fig, axes = subplots(len(groups), 2, size=(11, 3.6 * len(groups) + 0.4))
     bin_s = 0.05
     for gi, keys in enumerate(groups):
         for j in range(2):
@@ -400,7 +359,7 @@ def figure_errors(results: Mapping[str, Any], path: Path | None = None,
             ax.grid(alpha=0.3, which="both")
         axes[gi, 1].legend(fontsize=7, loc="upper right")
     fig.suptitle(title)
-    return _save(fig, path)
+    return save(fig, path)
 
 
 # ------------------------------------------------------------------------------ outputs
@@ -425,7 +384,7 @@ METRIC_COLUMNS = ("rms", "max_e_after_1s", "e_at_1.5s", "e_at_2s", "e_at_5s", "s
 
 def metrics_rows(m: Mapping[str, Sequence[Mapping[str, Any]]], horizon: float,
                  T: float) -> list[dict[str, Any]]:
-    labels = {r.key: r.label for r in paper.RUNS}
+    labels = {r.key: r.label for r in runs.RUNS}
     out = []
     for key, rows in m.items():
         for r in rows:
@@ -442,8 +401,8 @@ def write_outputs(out: Path, *, T: float, results: Mapping[str, Any],
                   extras: Mapping[str, Any] | None = None) -> dict[str, str]:
     """Write figures, metrics.csv/md, claims.json and REPORT.md into ``out`` (atomically).
 
-    ``extras`` (from :func:`tddob.reproduce.thesis_claims` and
-    :func:`tddob.reproduce.large_amplitude_numbers`): ``noise`` (a NoiseStudy),
+    ``extras`` (from :func:`tddob.paper.reproduce.thesis_claims` and
+    :func:`tddob.paper.reproduce.large_amplitude_numbers`): ``noise`` (a NoiseStudy),
     ``section6`` (law -> Results), ``large`` (numbers, with the runs under ``_``-keys).
     """
     from tddob.io import json_ready, write_json, write_text
@@ -467,33 +426,33 @@ def write_outputs(out: Path, *, T: float, results: Mapping[str, Any],
                                      "Fig. 11: STD DOB, k = 2 and k = 3, constant M̂ (eq. 24)",
                                      out / "fig11.png")
     files["long_horizon"] = figure_errors(
-        results, out / "long_horizon.png", paper.LONG_HORIZON,
-        f"All runs over {paper.LONG_HORIZON:g} s (the paper's window is 5 s)")
-    files["errors"] = figure_errors(results, out / "errors.png", paper.HORIZON,
+        results, out / "long_horizon.png", runs.LONG_HORIZON,
+        f"All runs over {runs.LONG_HORIZON:g} s (the paper's window is 5 s)")
+    files["errors"] = figure_errors(results, out / "errors.png", runs.HORIZON,
                                     "Tracking error, the paper's 5 s window")
     ex = dict(extras or {})
     if ex.get("noise") is not None:
-        from tddob.noise_study import figure_noise
+        from tddob.paper.noise_study import figure_noise
 
         files["fig_noise"] = figure_noise(ex["noise"], out / "fig_noise.png")
     if ex.get("section6") is not None:
-        from tddob import section6
+        from tddob.paper import section6
 
         files["fig12"] = section6.figure12(ex["section6"], out / "fig12.png")
         files["fig13"] = section6.figure13(ex["section6"], out / "fig13.png")
     large = ex.get("large")
     if large:
-        from tddob.large_amplitude import figure_large_amplitude
+        from tddob.paper.large_amplitude import figure_large_amplitude
 
         files["fig_large_amplitude"] = figure_large_amplitude(
             large["_long_run"], large["_sticking"], large["linear_growth_per_s"],
             out / "fig_large_amplitude.png")
         large = {k: v for k, v in large.items() if not k.startswith("_")}
-    rows = metrics_rows(metrics5, paper.HORIZON, T) + metrics_rows(metrics20, paper.LONG_HORIZON, T)
+    rows = metrics_rows(metrics5, runs.HORIZON, T) + metrics_rows(metrics20, runs.LONG_HORIZON, T)
     if recommendation and recommendation.get("metrics20"):
         rows += [dict(r, run="recommended", label=recommendation["label"])
                  for r in metrics_rows({"recommended": recommendation["metrics20"]},
-                                       paper.LONG_HORIZON, T)]
+                                       runs.LONG_HORIZON, T)]
     from tddob.metrics import to_csv
 
     files["metrics.csv"] = write_text(out / "metrics.csv", to_csv(rows))
@@ -534,11 +493,11 @@ def _report_md(*, T: float, claims: Sequence[Mapping[str, Any]],
         "## Scenario",
         "",
         f"two_link (point masses 5 kg, links 0.4 m, gravity on), friction eq. (22) "
-        f"f = {paper.FC:g} sgn(q̇) + {paper.FV:g} q̇ on both joints, M̂ = eq. (24) = "
+        f"f = {runs.FC:g} sgn(q̇) + {runs.FV:g} q̇ on both joints, M̂ = eq. (24) = "
         "[[2.4, 0.8], [0.8, 0.8]] (`constant_part`, exact), q(0) = "
-        f"{list(paper.Q0)}, step to q_d = {list(paper.Q_GOAL)}, Kp = {paper.KP:g}, "
-        f"Kd = {paper.KD:g}. Sampling time T = {T * 1e3:g} ms (the paper never states T), "
-        f"plant integrated with h = T / {paper.default_substeps(T)} (semi-implicit Euler), "
+        f"{list(runs.Q0)}, step to q_d = {list(runs.Q_GOAL)}, Kp = {runs.KP:g}, "
+        f"Kd = {runs.KD:g}. Sampling time T = {T * 1e3:g} ms (the paper never states T), "
+        f"plant integrated with h = T / {runs.default_substeps(T)} (semi-implicit Euler), "
         "controllers sampled with zero-order hold and the one-sample delay exact.",
         "",
         "TD DOB's acceleration (eq. 14 prints q̇, eq. 16 shows q̈ is meant) is run in two "
@@ -559,15 +518,15 @@ def _report_md(*, T: float, claims: Sequence[Mapping[str, Any]],
         "jitter), the drive's velocity, and for TD DOB either an accelerometer with white "
         "noise of density rho [rad/s²/√Hz] (per-sample std rho sqrt(1/(2T))) or the "
         "acceleration from the encoder (second difference, 200 rad/s first-order low-pass); "
-        "see `tddob.noise_study` for why these values. Seeds: 3 at the main T and at other T >= "
-        "1 ms, 2 at other T below 1 ms (the run-time budget).",
+        "see `tddob.paper.noise_study` for why these values. Seeds: 3 at the main T and at "
+        "other T >= 1 ms, 2 at other T below 1 ms (the run-time budget).",
         "",
         "**Section VI (C8)**: `desktop_two_link` (robots/desktop_two_link.urdf: a geared "
         "horizontal-plane desktop arm whose reflected rotor inertias 0.230 and 0.486 kg m² "
         "make M(q) ≈ diag(0.30, 0.49) kg m², so that m̂ = (0.3, 0.5) is a plausible "
         "estimate), 45° and -30° from q = 0, M̂ = diag(0.3, 0.5), k = 1, Kp = 80, Kd = 40, "
         "harmonic-drive friction, motor-side encoders (16384 counts per motor revolution) "
-        "with the velocity by difference, saturation on (20, 12) N m; see `tddob.section6`.",
+        "with the velocity by difference, saturation on (20, 12) N m; see `tddob.paper.section6`.",
         "",
         "## Definitions",
         "",
@@ -580,7 +539,8 @@ def _report_md(*, T: float, claims: Sequence[Mapping[str, Any]],
         "- **growth rate**: ln(rho) / T [1/s] of the dominant closed-loop mode: > 0 means "
         "the error grows like e^(growth t), < 0 that it decays.",
         "- **TDE-safe M̂**: alpha M̂ with the largest alpha <= 1 for which "
-        "rho(I - M(q)^-1 alpha M̂) <= 0.9 over the gridded workspace (`tddob.inertia.tde_safe`).",
+        "rho(I - M(q)^-1 alpha M̂) <= 0.9 over the gridded workspace "
+        "(`tddob.model.inertia.tde_safe`).",
         "- **chatter**: RMS of the applied torque's first difference over sqrt(2) [N m] (the "
         "torque's std for white torque noise; ~0 for a smooth torque); **peak chatter**: the "
         "largest chatter over consecutive 0.5 s pieces of a run (a transient's chatter is not "
@@ -689,7 +649,7 @@ def _large_md(large: Mapping[str, Any]) -> list[str]:
     co, vi = st["coulomb"], st["viscous_only"]
     nc, sat = large["variants"]["no_coulomb"], large["variants"]["saturated"]
     sticks = (" (the arm sticks: the controller's torque stays below the Coulomb level, so "
-              "the growing mode never starts)" if co["max_abs_tau_last_5s_Nm"] < paper.FC else "")
+              "the growing mode never starts)" if co["max_abs_tau_last_5s_Nm"] < runs.FC else "")
 
     def v3(x: Sequence[float]) -> str:
         return ", ".join(f"{v:.3g}" for v in x)
@@ -726,7 +686,7 @@ def _large_md(large: Mapping[str, Any]) -> list[str]:
         "only torque at rest is the controller's), the same controller with eq. (22)'s "
         f"friction keeps the error at {co['max_e_last_5s_rad']:.2g} rad over the last 5 s of "
         f"10 s, the torque at {co['max_abs_tau_last_5s_Nm']:.3g} N m at most against the "
-        f"{paper.FC:g} N m Coulomb level{sticks}, while with the viscous part only the "
+        f"{runs.FC:g} N m Coulomb level{sticks}, while with the viscous part only the "
         f"error grows at {vi['fitted_growth_per_s']:+.3f} 1/s (linear analysis: "
         f"{large['linear_growth_per_s']:+.3f} 1/s at the worst configuration) to "
         f"{vi['max_e_last_5s_rad']:.2g} rad.", ""]

@@ -48,7 +48,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 if TYPE_CHECKING:
-    from tddob.robot import Robot
+    from tddob.model.robot import Robot
 
 __all__ = ["Verdict", "KINDS", "envelope_verdict", "predict", "run_verdict", "fit_window",
            "diagnose", "GROWTH_FACTOR", "N_WINDOWS", "MIN_SAMPLES", "MIN_CROSSINGS",
@@ -326,12 +326,12 @@ def diagnose(robot: Robot, controller: dict[str, Any], plant: dict[str, Any], qs
 
     Checks, for the run's controller (its metadata spec dict) at the joint coordinates
     ``qs`` (K, nv) the run passed: the TDE condition rho(I - M(q)^-1 M̂) < 1 (TD DOB and
-    Ohnishi DOB; remedy: a scaled M̂, :func:`tddob.inertia.tde_safe`), the STD DOB's
+    Ohnishi DOB; remedy: a scaled M̂, :func:`tddob.model.inertia.tde_safe`), the STD DOB's
     fast-sampling condition (every fast mode damped: :func:`_stddob_damping`; remedy:
     damping D), and the linear analysis' prediction at the final
     reference (``predicted``: :func:`predict`'s summary).
     """
-    from tddob.inertia import pencil_eigenvalues
+    from tddob.model.inertia import pencil_eigenvalues
 
     name = controller.get("name")
     causes: list[str] = []
@@ -345,7 +345,7 @@ def diagnose(robot: Robot, controller: dict[str, Any], plant: dict[str, Any], qs
         bad = float(np.mean(np.maximum(np.abs(1 - lam[:, 0]), np.abs(1 - lam[:, -1])) >= 1))
         if rho >= 1:
             alpha = (2 - 0.1) / hi
-            fix = (f"scale M̂ by alpha <= {alpha:.3g} (tddob.inertia.tde_safe; "
+            fix = (f"scale M̂ by alpha <= {alpha:.3g} (tddob.model.inertia.tde_safe; "
                    "mhat_scale='tde_safe')" if alpha * lo >= 0.1 else
                    "no constant M̂ meets it over these configurations (eigenvalues span "
                    f"[{lo:.3g}, {hi:.3g}]): try alpha = {2 / (lo + hi):.3g}, a slower "

@@ -29,7 +29,7 @@ from tddob.errors import (
     URDFStructureError,
     closest_first,
 )
-from tddob.urdf_check import (
+from tddob.model.urdf_check import (
     ParserFailure,
     UrdfSource,
     check_model,
@@ -131,7 +131,7 @@ class Robot:
     @classmethod
     def from_name(cls, name: str, *, locked_joints: Sequence[str] | None = None) -> Robot:
         """Load a robot by catalog name (``tddob robots`` lists them)."""
-        from tddob import catalog
+        from tddob.model import catalog
 
         if not isinstance(name, str):
             raise ConfigError(f"name: expected a robot name (str), got {type(name).__name__}")

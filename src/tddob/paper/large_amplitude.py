@@ -22,22 +22,13 @@ from typing import Any
 
 import numpy as np
 
-from tddob import paper
+from tddob.paper import runs
+from tddob.plotting import bin_max
 
-__all__ = ["bin_max", "envelope", "fit_growth", "limit_cycle", "variant_runs", "sticking_runs",
+__all__ = ["envelope", "fit_growth", "limit_cycle", "variant_runs", "sticking_runs",
            "figure_large_amplitude"]
 
 BIN = 0.1  # s
-
-
-def bin_max(t: np.ndarray, x: np.ndarray, bin_s: float) -> tuple[np.ndarray, np.ndarray]:
-    """(bin centres [s], max of x per bin of ``bin_s`` seconds), empty bins left out."""
-    idx = np.floor(np.asarray(t) / bin_s).astype(int)
-    n = int(idx[-1]) + 1
-    env = np.full(n, np.nan)
-    np.fmax.at(env, idx, x)
-    keep = np.isfinite(env)
-    return ((np.arange(n) + 0.5) * bin_s)[keep], env[keep]
 
 
 def envelope(result: Any, bin_s: float = BIN) -> tuple[np.ndarray, np.ndarray]:
@@ -90,18 +81,18 @@ def limit_cycle(result: Any, velocity_limit: np.ndarray, last: float = 5.0) -> d
 
 def variant_runs(T: float = 1e-3, duration: float = 20.0) -> dict[str, Any]:
     """The paper's STD DOB k = 1 run without Coulomb friction, and with saturation on."""
-    robot = paper.paper_robot()
+    robot = runs.paper_robot()
     out = {}
-    for key, fc, lim in (("no_coulomb", 0.0, None), ("saturated", paper.FC, "urdf")):
+    for key, fc, lim in (("no_coulomb", 0.0, None), ("saturated", runs.FC, "urdf")):
+        from tddob.loop import simulate
         from tddob.plant import Friction, Plant
         from tddob.references import Step
-        from tddob.simulation import simulate
 
-        run = next(r for r in paper.RUNS if r.key == "stddob_k1")
-        res = simulate(Plant(robot, friction=Friction(Fc=fc, Fv=paper.FV), tau_limit=lim),
-                       paper.build_run(run, robot, T), Step(list(paper.Q_GOAL)), T=T,
-                       duration=duration, q0=np.array(paper.Q0),
-                       substeps=paper.default_substeps(T), seed=0)
+        run = next(r for r in runs.RUNS if r.key == "stddob_k1")
+        res = simulate(Plant(robot, friction=Friction(Fc=fc, Fv=runs.FV), tau_limit=lim),
+                       runs.build_run(run, robot, T), Step(list(runs.Q_GOAL)), T=T,
+                       duration=duration, q0=np.array(runs.Q0),
+                       substeps=runs.default_substeps(T), seed=0)
         out[key] = limit_cycle(res, robot.velocity_limits)
     return out
 
@@ -110,22 +101,22 @@ def sticking_runs(T: float = 1e-3, duration: float = 10.0, offset: float = 1e-3)
     """STD DOB k = 1 from rest at goal + offset, gravity off: with and without Coulomb."""
     import pinocchio as pin
 
+    from tddob.loop import simulate
+    from tddob.model.robot import Robot
     from tddob.plant import Friction, Plant
     from tddob.references import Step
-    from tddob.robot import Robot
-    from tddob.simulation import simulate
 
-    base = paper.paper_robot()
+    base = runs.paper_robot()
     model = pin.Model(base.model)
     model.gravity = pin.Motion.Zero()
     robot = Robot(model, name=base.name, source=base.source, variant="gravity off")
-    run = next(r for r in paper.RUNS if r.key == "stddob_k1")
+    run = next(r for r in runs.RUNS if r.key == "stddob_k1")
     out: dict[str, Any] = {}
-    for key, fc in (("coulomb", paper.FC), ("viscous_only", 0.0)):
-        plant = Plant(robot, friction=Friction(Fc=fc, Fv=paper.FV), tau_limit=None)
-        ctrl = paper.build_run(run, robot, T)
-        res = simulate(plant, ctrl, Step(list(paper.Q_GOAL)), T=T, duration=duration,
-                       q0=np.array(paper.Q_GOAL) + offset, substeps=paper.default_substeps(T),
+    for key, fc in (("coulomb", runs.FC), ("viscous_only", 0.0)):
+        plant = Plant(robot, friction=Friction(Fc=fc, Fv=runs.FV), tau_limit=None)
+        ctrl = runs.build_run(run, robot, T)
+        res = simulate(plant, ctrl, Step(list(runs.Q_GOAL)), T=T, duration=duration,
+                       q0=np.array(runs.Q_GOAL) + offset, substeps=runs.default_substeps(T),
                        seed=0)
         t, env = envelope(res)
         out[key] = {"result": res, "fitted_growth_per_s": fit_growth(t, env, lo=1e-6, t_from=0.5),
@@ -139,9 +130,9 @@ def sticking_runs(T: float = 1e-3, duration: float = 10.0, offset: float = 1e-3)
 def figure_large_amplitude(long_run: Any, sticking: dict[str, Any], linear_growth: float,
                            path: Any = None) -> Any:
     """Envelopes on a log scale with the linear prediction e^(growth t)."""
-    from tddob.report import _fig, _save
+    from tddob.plotting import save, subplots
 
-    fig, axes = _fig()
+    fig, axes = subplots()
     ax = axes[0, 0]
     t, env = envelope(long_run)
     ax.semilogy(t, env, "C3-", lw=1.4, label="STD DOB k = 1, paper's run (max |e| per 0.1 s)")
@@ -163,4 +154,4 @@ def figure_large_amplitude(long_run: Any, sticking: dict[str, Any], linear_growt
         ax.grid(alpha=0.3, which="both")
         ax.legend(fontsize=7)
     fig.suptitle("STD DOB k = 1, M̂ eq. (24): the large-amplitude behaviour behind the linear rate")
-    return _save(fig, path)
+    return save(fig, path)

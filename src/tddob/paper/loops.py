@@ -1,6 +1,6 @@
 """The paper's loops (Section V) through the analysis: the "mechanism" rows for the report.
 
-Scenario: two_link, M̂ = eq. (24) (``tddob.inertia.constant_part``), Kp = 80, Kd = 40,
+Scenario: two_link, M̂ = eq. (24) (``tddob.model.inertia.constant_part``), Kp = 80, Kd = 40,
 plant viscous friction 3 N m s/rad (eq. 22's viscous part; its Coulomb part 5 sgn(q̇) has
 no linearisation and is dropped), gravity linearised (the paper's arm has gravity on; the
 DOB loops hold the goal by accumulating G, so dG/dq is part of the loop about it).
@@ -73,7 +73,7 @@ def paper_loops(T: float = 1e-3, *, robot: Any = None, Mhat: Any = None,
     Args:
         T: sampling time [s] (the paper never states it; 1 ms is the project default).
         robot: default ``Robot.from_name("two_link")``.
-        Mhat: default ``tddob.inertia.constant_part(robot)`` (eq. 24).
+        Mhat: default ``tddob.model.inertia.constant_part(robot)`` (eq. 24).
         viscous: plant viscous friction [N m s/rad] (eq. 22: 3).
         gravity: "linearised" (default) or "compensated".
         n_q2: points of the q2 grid over [-pi, pi] for the worst case.
@@ -84,8 +84,8 @@ def paper_loops(T: float = 1e-3, *, robot: Any = None, Mhat: Any = None,
         "worst q2"), q (list), T, rho, growth [1/s], freq [Hz], stable, time_constant [s]
         (1/|growth|).
     """
-    from tddob import inertia
-    from tddob.robot import Robot
+    from tddob.model import inertia
+    from tddob.model.robot import Robot
 
     T = val.positive_scalar("T", T)
     n_q2 = val.positive_int("n_q2", n_q2)

@@ -2,10 +2,10 @@
 
 ``reproduce(out)`` runs every run of :mod:`tddob.paper` at the chosen T over 20 s (the
 paper's 5 s window is its first part), computes the metrics, the claims' verdicts
-(:mod:`tddob.report`), the noise claim C7 (:mod:`tddob.noise_study`) and Section VI's C8
-(:mod:`tddob.section6`), all of them again at the other sampling times, the analysis of
+(:mod:`tddob.paper.report`), the noise claim C7 (:mod:`tddob.paper.noise_study`) and Section VI's C8
+(:mod:`tddob.paper.section6`), all of them again at the other sampling times, the analysis of
 each loop, the TDE condition of eq. (24)'s M̂, the large-amplitude runs
-(:mod:`tddob.large_amplitude`) and a limit-respecting recommendation, and writes figures,
+(:mod:`tddob.paper.large_amplitude`) and a limit-respecting recommendation, and writes figures,
 tables, claims.json and REPORT.md into ``out``.
 
 Actuator limits are passed explicitly per run (never left to the Plant's default): the
@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from tddob import _validate as val
-from tddob import noise_study, paper, report, section6
+from tddob.paper import noise_study, report, runs, section6
 
 __all__ = ["ReproduceResult", "reproduce", "claims_at", "recommend", "DEFAULT_OTHER_T"]
 
@@ -73,18 +73,18 @@ def _accumulator_check(result: Any, K: float = 1.0) -> tuple[float, float]:
     # measurement = truth here (no sensor noise in the paper's scenario)
     e = result.q_ref - result.theta
     ed = result.v_ref - result.v
-    Us = paper.KD * ed + paper.KP * e
+    Us = runs.KD * ed + runs.KP * e
     inc = K * Us @ Mh.T
     tau = result.tau_applied
     n = min(len(tau), 2000)  # the transient, before any growth: unsaturated here
     resid = tau[1:n] - tau[: n - 1] - inc[1:n]
     rel = float(np.max(np.abs(resid)) / max(float(np.max(np.abs(tau[:n]))), 1e-300))
-    ratio = K * paper.KD / (T * paper.KP)  # (K M̂ Kd / T) / (M̂ Kp)
+    ratio = K * runs.KD / (T * runs.KP)  # (K M̂ Kd / T) / (M̂ Kp)
     return rel, ratio
 
 
 def claims_at(results: dict[str, Any], *, mechanisms: dict[str, str] | None = None,
-              long_horizon: float = paper.LONG_HORIZON,
+              long_horizon: float = runs.LONG_HORIZON,
               accumulator_run: Any = None) -> tuple[list[dict[str, Any]], dict[str, Any],
                                                     dict[str, Any]]:
     """Claims from a set of runs (each at least ``long_horizon`` long, or diverged).
@@ -92,7 +92,7 @@ def claims_at(results: dict[str, Any], *, mechanisms: dict[str, str] | None = No
     ``accumulator_run``: an undecimated STD DOB k = 1 run for C6's identity check
     (default ``results["stddob_k1"]``, which must then be logged at every step).
     """
-    m5 = {k: report.run_metrics(r, paper.HORIZON) for k, r in results.items()}
+    m5 = {k: report.run_metrics(r, runs.HORIZON) for k, r in results.items()}
     m20 = {k: report.run_metrics(r, long_horizon) for k, r in results.items()}
     acc_run = results["stddob_k1"] if accumulator_run is None else accumulator_run
     if int(acc_run.metadata.get("log_every", 1)) != 1:
@@ -120,9 +120,9 @@ def _mechanisms(rows: list[dict[str, Any]], tde: dict[str, Any], T: float) -> di
     from tddob.analysis.closed_forms import stddob_limit_growth
 
     m_worst = 4.0  # M11 at q2 = 0 on two_link: (m1+m2) l1^2 + 2 m2 l1 l2 + m2 l2^2
-    lim = stddob_limit_growth(m_worst, paper.FV, paper.KP, paper.KD)
+    lim = stddob_limit_growth(m_worst, runs.FV, runs.KP, runs.KD)
     std = (f"; fast-sampling limit (any k, any M̂): the oscillatory pair has real part "
-           f"kp/(2 kd) - b/(2 m) = {lim:+.3f} 1/s at m = {m_worst:g} kg m^2, b = {paper.FV:g}: "
+           f"kp/(2 kd) - b/(2 m) = {lim:+.3f} 1/s at m = {m_worst:g} kg m^2, b = {runs.FV:g}: "
            f"STD DOB needs b kd > m kp, which eq. (22)'s viscous friction does not give")
     return {
         "C1": say("Fig. 7") + "; PD has no integral action, so friction and gravity leave a "
@@ -167,25 +167,25 @@ def recommend(T: float, *, analysis_rows: Any = None, progress: bool = False) ->
     """
     from dataclasses import replace
 
-    from tddob import inertia
     from tddob.analysis import LinearPlant, LoopSpec, closed_loop, eigen_summary
-    from tddob.noise_study import chatter, peak_chatter
+    from tddob.model import inertia
+    from tddob.paper.noise_study import chatter, peak_chatter
 
-    robot = paper.paper_robot()
+    robot = runs.paper_robot()
     Mh = inertia.constant_part(robot)
-    alpha = paper.safe_alpha(robot)
+    alpha = runs.safe_alpha(robot)
     tlim, vlim = robot.effort_limits, robot.velocity_limits
-    qs = [paper.Q0, paper.Q_GOAL, (paper.Q_GOAL[0], 0.0), (paper.Q_GOAL[0], math.pi)]
-    plants = [LinearPlant.from_robot(robot, q, viscous=paper.FV, gravity="linearised")
+    qs = [runs.Q0, runs.Q_GOAL, (runs.Q_GOAL[0], 0.0), (runs.Q_GOAL[0], math.pi)]
+    plants = [LinearPlant.from_robot(robot, q, viscous=runs.FV, gravity="linearised")
               for q in qs]
-    base = LoopSpec("stddob", Mh, T, Kp=paper.KP, Kd=paper.KD, K=1.0)
+    base = LoopSpec("stddob", Mh, T, Kp=runs.KP, Kd=runs.KD, K=1.0)
     candidates: list[tuple[str, str, dict[str, Any], LoopSpec]] = []
     for D in (3.0, 10.0, 30.0):
         for K in (1.0, 2.0):
             candidates.append((f"STD DOB k = {K:g}, D = {D:g} N m s/rad", "stddob_k1",
                                {"K": K, "D": D}, replace(base, K=K, D=D)))
     candidates.append(("TD DOB sensor, TDE-safe M̂", "tddob_safe", {},
-                       LoopSpec("tddob", alpha * Mh, T, Kp=paper.KP, Kd=paper.KD,
+                       LoopSpec("tddob", alpha * Mh, T, Kp=runs.KP, Kd=runs.KD,
                                 accel="sensor")))
     table, best = [], None
     for label, key, over, spec in candidates:
@@ -195,8 +195,8 @@ def recommend(T: float, *, analysis_rows: Any = None, progress: bool = False) ->
         if growth >= 0:
             row["admissible"], row["why_not"] = False, "predicted unstable"
             continue
-        res = paper.run_paper(T, keys=[key], overrides={key: over}, tau_limit="urdf")[key]
-        m20 = report.run_metrics(res, paper.LONG_HORIZON)
+        res = runs.run_paper(T, keys=[key], overrides={key: over}, tau_limit="urdf")[key]
+        m20 = report.run_metrics(res, runs.LONG_HORIZON)
         tail = res.t >= res.t[-1] - 5.0
         vmax = np.max(np.abs(res.v), axis=0)
         chat = peak_chatter(res.t, res.tau_applied, t_from=CHATTER_FROM)
@@ -297,15 +297,15 @@ def _frequency_hook(Ms: np.ndarray, T: float) -> str:
     try:
         from tddob.analysis import LinearPlant, LoopSpec
         from tddob.analysis.frequency import noise_to_torque_gain
-        from tddob.inertia import constant_part
+        from tddob.model.inertia import constant_part
     except ImportError:  # the frequency analysis is not in this tree
         return ""
-    robot = paper.paper_robot()
-    plant = LinearPlant.from_robot(robot, paper.Q_GOAL, viscous=paper.FV, gravity="linearised")
-    td = noise_to_torque_gain(LoopSpec("tddob", Ms, T, Kp=paper.KP, Kd=paper.KD,
+    robot = runs.paper_robot()
+    plant = LinearPlant.from_robot(robot, runs.Q_GOAL, viscous=runs.FV, gravity="linearised")
+    td = noise_to_torque_gain(LoopSpec("tddob", Ms, T, Kp=runs.KP, Kd=runs.KD,
                                        accel="sensor"), plant)
-    st = noise_to_torque_gain(LoopSpec("stddob", constant_part(robot), T, Kp=paper.KP,
-                                       Kd=paper.KD, K=1.0, D=noise_study.STD_DAMPING), plant)
+    st = noise_to_torque_gain(LoopSpec("stddob", constant_part(robot), T, Kp=runs.KP,
+                                       Kd=runs.KD, K=1.0, D=noise_study.STD_DAMPING), plant)
 
     def h2(d: dict[str, Any] | None, key: str = "rms") -> str:
         if d is None:
@@ -326,8 +326,8 @@ def thesis_claims(T: float, *, tde: dict[str, Any], analysis_rows: Any = None,
                   progress: bool = False, seeds: tuple[int, ...] = noise_study.SEEDS,
                   figures: bool = True) -> dict[str, Any]:
     """C7 (the noise claim) and C8 (Section VI) at T, with what the report draws."""
-    robot = paper.paper_robot()
-    Ms = paper.paper_mhat(robot, "tde_safe")
+    robot = runs.paper_robot()
+    Ms = runs.paper_mhat(robot, "tde_safe")
     study = noise_study.run_noise_study(T, seeds=seeds, progress=progress)
     c7 = noise_study.evaluate_noise_claim(study, mhat_safe=Ms)
     c7["mechanism"] = _noise_mechanism(study, c7, Ms, analysis_rows)
@@ -341,11 +341,11 @@ def thesis_claims(T: float, *, tde: dict[str, Any], analysis_rows: Any = None,
 
 def large_amplitude_numbers(T: float, results: dict[str, Any], rows: Any) -> dict[str, Any]:
     """The limit cycle of the paper's STD DOB k = 1 run and the Coulomb sticking runs."""
-    from tddob import large_amplitude as la
+    from tddob.paper import large_amplitude as la
 
     std = [r for r in rows if r["figure"] == "Fig. 10"]
     linear = max(r["growth"] for r in std) if std else math.nan
-    robot = paper.paper_robot()
+    robot = runs.paper_robot()
     sticking = la.sticking_runs(T)
     return {"linear_growth_per_s": linear,
             "limit_cycle": la.limit_cycle(results["stddob_k1"], robot.velocity_limits),
@@ -360,8 +360,8 @@ def _verdicts_at(Ts: tuple[float, ...], tde: dict[str, Any]) -> dict[float, dict
     verdicts = {}
     for t in Ts:
         every = max(1, round(1e-3 / t))  # log at <= 1 ms: memory stays small at 0.1 ms
-        res_t = paper.run_paper(t, paper.LONG_HORIZON, log_every=every, tau_limit=None)
-        acc = (paper.run_paper(t, 0.2, keys=["stddob_k1"], tau_limit=None)["stddob_k1"]
+        res_t = runs.run_paper(t, runs.LONG_HORIZON, log_every=every, tau_limit=None)
+        acc = (runs.run_paper(t, 0.2, keys=["stddob_k1"], tau_limit=None)["stddob_k1"]
                if every > 1 else None)
         c_t, _, _ = claims_at(res_t, accumulator_run=acc)
         c_t += thesis_claims(t, tde=tde, figures=False,
@@ -385,18 +385,18 @@ def reproduce(out: str | Path = "out/paper", *, T: float = 1e-3,
         workers: 1 computes the other T's verdicts in one second process (the machine's
             second core) while this one does T; 0 does everything in this process.
     """
-    from tddob import inertia
-    from tddob.analysis.paper import paper_loops
+    from tddob.model import inertia
+    from tddob.paper.loops import paper_loops
 
     t0 = time.perf_counter()
     T = val.positive_scalar("T", T)
     other = tuple(val.positive_scalar("other_T", t) for t in other_T)
     out = Path(out)
-    robot = paper.paper_robot()
+    robot = runs.paper_robot()
     Mh = inertia.constant_part(robot)
     rep = inertia.tde_condition(robot, Mh)
     tde = dict(rep.to_dict(), safe_alpha=inertia.tde_safe(rep))
-    for name, q in (("radius_at_q0", paper.Q0), ("radius_at_goal", paper.Q_GOAL)):
+    for name, q in (("radius_at_q0", runs.Q0), ("radius_at_goal", runs.Q_GOAL)):
         lam = inertia.pencil_eigenvalues(robot.mass_matrix(q), Mh)
         tde[name] = float(max(abs(1.0 - lam[0]), abs(1.0 - lam[-1])))
     todo = tuple(t for t in other if not math.isclose(t, T))
@@ -411,7 +411,7 @@ def reproduce(out: str | Path = "out/paper", *, T: float = 1e-3,
         rows = paper_loops(T)
         mech = _mechanisms(rows, tde, T)
         # Section V as the paper states it: no actuator limit (tau_limit=None, passed explicitly)
-        results = paper.run_paper(T, paper.LONG_HORIZON, progress=progress, substeps=substeps,
+        results = runs.run_paper(T, runs.LONG_HORIZON, progress=progress, substeps=substeps,
                                   tau_limit=None)
         claims, m5, m20 = claims_at(results, mechanisms=mech)
         extra = thesis_claims(T, tde=tde, analysis_rows=rows, progress=progress)

@@ -46,7 +46,8 @@ from typing import Any
 
 import numpy as np
 
-from tddob import paper
+from tddob.io import progress_bar
+from tddob.paper import runs
 
 __all__ = ["ACCEL_DENSITIES", "ENCODER_COUNTS", "BASE_COUNTS", "REALISTIC_DENSITY", "SEEDS",
            "DURATION", "SETTLE", "LPF_CUTOFF", "LAWS", "chatter", "peak_chatter", "settled_metrics",
@@ -157,19 +158,19 @@ class NoiseStudy:
 def _batch(law: str, T: float, sensors: Sequence[Any], seeds: Sequence[int],
            duration: float) -> list[Any]:
     """One batched run of ``law``: arm b has ``sensors[b]`` and ``seeds[b]``."""
-    from tddob.batch import simulate_batch
+    from tddob.loop.batched import simulate_batch
     from tddob.plant import Friction, Plant
     from tddob.references import Step
 
-    robot = paper.paper_robot()
+    robot = runs.paper_robot()
     _, key, over = LAWS[law]
-    run = next(r for r in paper.RUNS if r.key == key)
-    controller = paper.build_run(run, robot, T, **over)
+    run = next(r for r in runs.RUNS if r.key == key)
+    controller = runs.build_run(run, robot, T, **over)
     # Section V's plant as the paper states it: no actuator limit (tau_limit=None, explicit)
-    plants = [Plant(robot, friction=Friction(Fc=paper.FC, Fv=paper.FV), tau_limit=None,
+    plants = [Plant(robot, friction=Friction(Fc=runs.FC, Fv=runs.FV), tau_limit=None,
                     sensors=s) for s in sensors]
-    br = simulate_batch(plants, controller, Step(list(paper.Q_GOAL)), T=T, duration=duration,
-                        q0=np.array(paper.Q0), substeps=paper.default_substeps(T),
+    br = simulate_batch(plants, controller, Step(list(runs.Q_GOAL)), T=T, duration=duration,
+                        q0=np.array(runs.Q0), substeps=runs.default_substeps(T),
                         seeds=list(seeds))
     return [br[b] for b in range(len(plants))]
 
@@ -182,7 +183,7 @@ def run_noise_study(T: float = 1e-3, *, densities: Sequence[float] = ACCEL_DENSI
 
     STD DOB reads no acceleration, so its runs do not depend on the accelerometer: its
     sweep-A values are its runs at the base encoder (sweep B's, the same sensors). Each
-    law's runs are one batch (``tddob.batch``).
+    law's runs are one batch (``tddob.loop.batched``).
     """
     plan: dict[str, list[tuple[str, float, int, str]]] = {law: [] for law in LAWS}
     for d in densities:
@@ -192,7 +193,7 @@ def run_noise_study(T: float = 1e-3, *, densities: Sequence[float] = ACCEL_DENSI
             plan[law] += [("encoder", c, s, "measured") for s in seeds]
     for law in LAWS:
         plan[law].append(("difference", BASE_COUNTS, seeds[0], "difference"))
-    bar = paper._bar(len(plan), progress, f"noise T={T * 1e3:g} ms")
+    bar = progress_bar(len(plan), progress, f"noise T={T * 1e3:g} ms")
     rows = []
     for law, items in plan.items():
         sens = [sensors_for(T, density=lv) if sw == "accel" else
@@ -235,7 +236,7 @@ def _overtake_encoder(study: NoiseStudy, std_law: str) -> int | None:
 def evaluate_noise_claim(study: NoiseStudy, *, mhat_safe: np.ndarray | None = None,
                          mechanism: str = "") -> dict[str, Any]:
     """Claim C7 with its computed verdict (criterion in the returned dict)."""
-    from tddob.report import NOT_REPRODUCED, REPRODUCED, _r
+    from tddob.paper.claims import NOT_REPRODUCED, REPRODUCED, rounded
 
     d0, dtop = study.densities[0], study.densities[-1]
     c0 = study.mean("chatter", law="tddob_accel", sweep="accel", level=d0)
@@ -290,15 +291,15 @@ def evaluate_noise_claim(study: NoiseStudy, *, mhat_safe: np.ndarray | None = No
             f"accelerometer), '{ONLY_UNREALISTIC}' if only above, otherwise not reproduced. "
             "Sweep B (q̈ from the encoder) is reported (the finest encoder at which STD DOB "
             "beats that TD DOB on both), not part of the verdict"),
-        "numbers": _r(numbers), "verdict": verdict, "mechanism": mechanism}
+        "numbers": rounded(numbers), "verdict": verdict, "mechanism": mechanism}
 
 
 # ------------------------------------------------------------------------------ figure
 def figure_noise(study: NoiseStudy, path: Any = None) -> Any:
     """Settled error and chatter against accelerometer density and encoder counts."""
-    from tddob.report import _fig, _save
+    from tddob.plotting import save, subplots
 
-    fig, axes = _fig(2, 2, size=(11, 7))
+    fig, axes = subplots(2, 2, size=(11, 7))
     styles = {"tddob_accel": ("C0", "o", "-"), "tddob_encoder": ("C1", "s", "--"),
               "stddob_k1": ("C3", "^", "-."), "stddob_damped": ("C2", "v", ":")}
     x0 = study.densities[1] / 10 if len(study.densities) > 1 else 1e-4  # where rho = 0 sits
@@ -339,7 +340,7 @@ def figure_noise(study: NoiseStudy, path: Any = None) -> Any:
         ax.legend(fontsize=7)
     fig.suptitle(f"Noise claim C7: the paper's arm and step, T = {study.T * 1e3:g} ms, "
                  f"{len(study.seeds)} seeds (diverged runs not drawn)")
-    return _save(fig, path)
+    return save(fig, path)
 
 
 def _finite(ys: Sequence[float]) -> list[float]:

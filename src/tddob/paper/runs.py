@@ -15,7 +15,7 @@ What the paper does not state, and what tddob chooses (all overridable):
   readings are run and named: ``ideal`` (the acceleration tau(t) itself produces: the
   paper's continuous-time derivation; an idealisation), ``sensor`` (the accelerometer
   at t_k, caused by tau(t - T): what a digital controller has), and ``sensor`` with a
-  TDE-safe M̂ (``tddob.inertia.tde_safe``), the toolkit's fix.
+  TDE-safe M̂ (``tddob.model.inertia.tde_safe``), the toolkit's fix.
 """
 
 from __future__ import annotations
@@ -27,10 +27,11 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from tddob import _validate as val
+from tddob.io import progress_bar
 
 if TYPE_CHECKING:
+    from tddob.model.robot import Robot
     from tddob.result import Result
-    from tddob.robot import Robot
 
 __all__ = ["Q0", "Q_GOAL", "KP", "KD", "FC", "FV", "HORIZON", "LONG_HORIZON", "PaperRun",
            "RUNS", "run_keys", "default_substeps", "paper_robot", "paper_mhat", "build_run",
@@ -101,7 +102,7 @@ def default_substeps(T: float) -> int:
 
 
 def paper_robot() -> Robot:
-    from tddob.robot import Robot
+    from tddob.model.robot import Robot
 
     return Robot.from_name("two_link")
 
@@ -115,7 +116,7 @@ def safe_alpha(robot: Robot) -> float:
     Computed once per arm (the TDE condition over the workspace costs ~1 s; a
     reproduction asks for it at every TD DOB run), keyed by the arm's URDF and variant.
     """
-    from tddob import inertia
+    from tddob.model import inertia
 
     key = (robot.source.xml, robot.variant, ",".join(robot.locked_joints))
     if key not in _ALPHA_CACHE:
@@ -125,7 +126,7 @@ def safe_alpha(robot: Robot) -> float:
 
 def paper_mhat(robot: Robot, which: str = "eq24") -> np.ndarray:
     """M̂ of a run: eq. (24) (``constant_part``) or its TDE-safe scaling."""
-    from tddob import inertia
+    from tddob.model import inertia
 
     M = inertia.constant_part(robot)
     if which == "eq24":
@@ -169,7 +170,7 @@ def run_paper(T: float = 1e-3, duration: float = LONG_HORIZON, *, keys: list[str
                                f"{', '.join(closest_first(unknown[0], run_keys()))}")
     n_sub = default_substeps(T) if substeps is None else val.positive_int("substeps", substeps)
     out: dict[str, Result] = {}
-    bar = _bar(len(wanted), progress, f"paper T={T * 1e3:g} ms")
+    bar = progress_bar(len(wanted), progress, f"paper T={T * 1e3:g} ms")
     for run in RUNS:
         if run.key not in wanted:
             continue
@@ -203,19 +204,3 @@ def scenario(run: PaperRun, T: float, *, duration: float = LONG_HORIZON,
         "reference": {"kind": "step", "q_start": list(Q0), "q_goal": list(Q_GOAL), "t0": 0.0},
         "substeps": default_substeps(T) if substeps is None else substeps,
         "log_every": log_every, "seed": 0})
-
-
-class _NoBar:
-    def update(self, n: int) -> None:
-        pass
-
-    def close(self) -> None:
-        pass
-
-
-def _bar(total: int, enabled: bool, desc: str) -> Any:
-    if not enabled:
-        return _NoBar()
-    from tqdm.auto import tqdm
-
-    return tqdm(total=total, desc=desc, unit="run", leave=False)

@@ -35,7 +35,7 @@ from tddob import _validate as val
 from tddob.errors import ConfigError, ShapeError, UnknownNameError, closest_first
 
 if TYPE_CHECKING:
-    from tddob.robot import Robot
+    from tddob.model.robot import Robot
 
 __all__ = [
     "constant_part", "at_configuration", "workspace_mean", "diagonal", "scaled",
@@ -50,7 +50,7 @@ __all__ = [
 
 # ---------------------------------------------------------------------------- validation
 def _robot(robot: Any) -> Robot:
-    from tddob.robot import Robot
+    from tddob.model.robot import Robot
 
     if not isinstance(robot, Robot):
         raise ConfigError(f"robot: expected a tddob Robot, got {type(robot).__name__}")
