@@ -37,6 +37,7 @@ from tddob.analysis.frequency import (
 from tddob.controllers import build
 from tddob.controllers.base import Measurement, ReferenceSample
 from tddob.errors import ConfigError
+from tddob.model import inertia
 from tddob.model.robot import Robot
 from tddob.paper.frequency import paper_frequency
 from test_loop import pid_registered  # noqa: F401  (the extra law; tests/ on sys.path)
@@ -420,3 +421,14 @@ def test_a_registered_law_gets_frequency_responses(plant2: LinearPlant) -> None:
     low = fr.gain("disturbance_to_error")[:, 0]
     pd = frequency_response(LoopSpec("pd", MH24, T), plant2).gain("disturbance_to_error")
     assert np.all(low < 0.3 * pd[:, 0])  # Ki / (2 pi 0.01 Hz) ~ 6 Kp
+
+
+def test_bode_gives_each_joint_its_colour_and_its_name(two_link):
+    """bode_stddob.png drew every joint in one colour, labelled by number (issue 23)."""
+    plant = LinearPlant.from_robot(two_link, [1.355, 0.7854], viscous=3.0)
+    spec = LoopSpec("stddob", inertia.constant_part(two_link), 1e-3, K=1.0, D=10.0)
+    fr = frequency_response(spec, plant, n=40, joint_names=two_link.joint_names)
+    fig = fr.plot()
+    lines = fig.axes[0].get_lines()
+    assert [ln.get_label() for ln in lines] == list(two_link.joint_names)
+    assert len({ln.get_color() for ln in lines}) == two_link.nv

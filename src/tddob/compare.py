@@ -106,13 +106,16 @@ class CompareResult:
 
     def table(self) -> str:
         """A markdown table: controller x move with RMS, max, ss error, diverged, the run's
-        stability verdict and whether the gain rule could verify the gains (``UNVERIFIED``:
-        the rule's back-off did not find gains its check accepts)."""
+        stability verdict, ``FRAGILE`` where the verdict flags the margins at the goal
+        (:mod:`tddob.judgment.fragility`; the row's ``fragile`` says which) and whether the
+        gain rule could verify the gains (``UNVERIFIED``: the rule's back-off did not find
+        gains its check accepts)."""
         from tddob.metrics import to_markdown
 
         cols = ("controller", "move", "rms_error", "max_error", "ss_error", "diverged",
                 "diverged_at", "saturated", "growth_lin")
         return to_markdown([{**{c: r[c] for c in cols}, "verdict": r.get("verdict", ""),
+                             "margins": "FRAGILE" if r.get("fragile") else "",
                              "gains": _gains_word(r.get("gains_verified"))}
                             for r in self.rows])
 
@@ -530,6 +533,8 @@ def _run_one(key: str, move: str, ctx: dict[str, Any], lin_cache: dict[str, floa
     row["law"] = g.law
     row["gains_verified"] = g.info.get("verified")
     row["verdict"] = res.verdict.kind
+    pred = res.verdict.predicted or {}
+    row["fragile"] = "; ".join(pred.get("fragile_why") or []) if pred.get("fragile") else ""
     if row["diverged"] and row["gains_verified"] is False:
         row["why"] += "; the gain rule could not verify these gains (see setup['gains'])"
     row["Kp"] = g.Kp.tolist()

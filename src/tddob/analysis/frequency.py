@@ -341,6 +341,7 @@ class FrequencyResponse:
         label, T, q: the loop's label, sampling time [s] and configuration.
         loop: (nv, F) complex loop gains L_j(e^{jwT}) of the margins (the loop broken at
             joint j's torque input, the other joints closed).
+        joint_names: the joints' names (the robot's), or None (then "joint j").
     """
 
     f: np.ndarray
@@ -354,6 +355,12 @@ class FrequencyResponse:
     T: float
     q: list[float] | None = field(default=None)
     loop: np.ndarray | None = field(default=None, repr=False)
+    joint_names: list[str] | None = field(default=None)
+
+    def joint(self, j: int) -> str:
+        """Joint j's name (``joint_names``), or "joint j" when the loop has none."""
+        names = self.joint_names
+        return names[j] if names is not None and j < len(names) else f"joint {j}"
 
     def gain(self, name: str) -> np.ndarray:
         """|H| of the diagonal (joint j -> joint j): (nv, F)."""
@@ -441,6 +448,13 @@ def plot_bode(responses: list[FrequencyResponse], path: str | Path | None = None
         axes = np.atleast_1d(axes)
         fig = axes[0].figure
     styles = ["-", "--", "-.", ":"]
+    nv = max(r.gain(names[0]).shape[0] for r in responses) if names else 1
+    cmap = plt.get_cmap("tab10" if nv <= 10 else "tab20")
+
+    def look(i: int, j: int) -> dict[str, Any]:
+        """Joint j's own colour; loop i's own line style."""
+        return {"color": cmap(j % cmap.N), "ls": styles[i % len(styles)]}
+
     for ax, name in zip(axes, names, strict=False):
         for i, r in enumerate(responses):
             if name == "acceleration_noise_to_torque" and not r.reads_acceleration:
@@ -448,9 +462,9 @@ def plot_bode(responses: list[FrequencyResponse], path: str | Path | None = None
             g = r.gain(name)
             for j in range(g.shape[0]):
                 tag = "" if r.stable else " (unstable)"
-                ax.semilogx(r.f, 20 * np.log10(np.maximum(g[j], 1e-300)),
-                            ls=styles[j % len(styles)], color=f"C{i % 10}",
-                            label=f"{r.label}{tag}, joint {j}")
+                who = f"{r.label}{tag}, " if len(responses) > 1 else ""
+                ax.semilogx(r.f, 20 * np.log10(np.maximum(g[j], 1e-300)), **look(i, j),
+                            label=f"{who}{r.joint(j)}")
         ax.set_ylabel(f"|{name.replace('_to_', '→').replace('_', ' ')}|\n"
                       f"dB [{CHANNELS[name][2]}]", fontsize=8)
         ax.grid(True, which="both", alpha=0.3)
@@ -459,7 +473,7 @@ def plot_bode(responses: list[FrequencyResponse], path: str | Path | None = None
         for i, r in enumerate(responses):
             assert r.loop is not None
             for j, Lj in enumerate(r.loop):
-                kw = {"ls": styles[j % len(styles)], "color": f"C{i % 10}"}
+                kw = look(i, j)
                 ag.semilogx(r.f, 20 * np.log10(np.maximum(np.abs(Lj), 1e-300)), **kw)
                 ph = np.degrees(np.unwrap(np.angle(Lj)))
                 ap.semilogx(r.f, ph - 360.0 * np.ceil(ph[0] / 360.0), **kw)  # from (-360, 0]
@@ -472,7 +486,10 @@ def plot_bode(responses: list[FrequencyResponse], path: str | Path | None = None
         for k in range(int(np.ceil((lo + 180) / 360)), int(np.floor((hi + 180) / 360)) + 1):
             ap.axhline(-180.0 + 360.0 * k, color="k", lw=0.6)
         ap.set_ylim(lo, hi)
-    axes[0].legend(fontsize=6, ncol=2)
+    axes[0].legend(fontsize=6, ncol=2 if nv * len(responses) <= 8 else 3)
+    if len(responses) == 1:
+        axes[0].set_title(f"{responses[0].label}{'' if responses[0].stable else ' (unstable)'}",
+                          fontsize=9)
     axes[-1].set_xlabel("frequency [Hz] (up to Nyquist)")
     fig.tight_layout()
     if path is not None:
@@ -484,7 +501,8 @@ def plot_bode(responses: list[FrequencyResponse], path: str | Path | None = None
 
 
 def frequency_response(spec: Any, plant: LinearPlant, *, f: Any = None, n: int = 200,
-                       f_min: float = 0.01, margins: bool = True) -> FrequencyResponse:
+                       f_min: float = 0.01, margins: bool = True,
+                       joint_names: list[str] | None = None) -> FrequencyResponse:
     """The closed-loop frequency responses and margins of one law with one plant.
 
     Args:
@@ -493,6 +511,7 @@ def frequency_response(spec: Any, plant: LinearPlant, *, f: Any = None, n: int =
         plant: the linearised plant.
         f: frequencies [Hz] (below Nyquist 1/(2T)), or None for :func:`frequency_grid`.
         margins: also compute the margins (and the loop gains); False leaves them empty.
+        joint_names: the joints' names (legends, tables), e.g. ``robot.joint_names``.
     """
     io = _as_io(spec, plant)
     T = io.T
@@ -513,7 +532,8 @@ def frequency_response(spec: Any, plant: LinearPlant, *, f: Any = None, n: int =
         reads_acceleration=io.reads_acceleration,
         label=s.label, T=T, q=None if io.plant.q0 is None else io.plant.q0.tolist(),
         loop=np.array([_loop_at(*_joint_loop(io, j), T, 2 * math.pi * f)
-                       for j in range(io.nv)]) if margins else None)
+                       for j in range(io.nv)]) if margins else None,
+        joint_names=None if joint_names is None else [str(x) for x in joint_names])
 
 
 # --------------------------------------------------------------------------- margins
@@ -598,14 +618,14 @@ def _pick_margins(Aj: np.ndarray, Bj: np.ndarray, Cj: np.ndarray, Dj: np.ndarray
     return gm, wpc, pm, wgc, sm, dm
 
 
-def _margins(io: LoopIO) -> list[dict[str, Any]]:
+def _margins(io: LoopIO, n_grid: int = 4000) -> list[dict[str, Any]]:
     out = []
     T = io.T
     closed_stable = bool(np.max(np.abs(np.linalg.eigvals(io.A))) < 1.0)
     for j in range(io.nv):
         Aj, Bj, Cj, Dj = _joint_loop(io, j)
         open_unstable = int(np.count_nonzero(np.abs(np.linalg.eigvals(Aj)) > 1 + 1e-9))
-        gm, wpc, pm, wgc, sm, dm = _pick_margins(Aj, Bj, Cj, Dj, T)
+        gm, wpc, pm, wgc, sm, dm = _pick_margins(Aj, Bj, Cj, Dj, T, n_grid=n_grid)
         fin = math.isfinite
         out.append({
             "joint": j, "closed_loop_stable": closed_stable,
@@ -620,7 +640,8 @@ def _margins(io: LoopIO) -> list[dict[str, Any]]:
     return out
 
 
-def stability_margins(spec: Any, plant: LinearPlant) -> list[dict[str, Any]]:
+def stability_margins(spec: Any, plant: LinearPlant, *,
+                      n_grid: int = 4000) -> list[dict[str, Any]]:
     """Loop-at-a-time margins of the loop broken at the plant's torque input, per joint.
 
     Keys: ``joint``; ``closed_loop_stable`` (a margin only means a distance to instability
@@ -631,9 +652,10 @@ def stability_margins(spec: Any, plant: LinearPlant) -> list[dict[str, Any]]:
     crossings with PM_i > 0; None without one) and ``delay_margin_samples``;
     ``stability_margin`` (min |1 + L|). None where there is no crossover (an infinite
     margin). A gain margin < 1 is a gain-*reduction* margin (e.g. a plant that gravity
-    makes unstable, which the loop must overpower).
+    makes unstable, which the loop must overpower). ``n_grid``: frequencies of the
+    crossing search (log-spaced to Nyquist; each crossing is then refined exactly).
     """
-    return _margins(_as_io(spec, plant))
+    return _margins(_as_io(spec, plant), val.positive_int("n_grid", n_grid))
 
 
 def delayed_loop(spec: Any, plant: LinearPlant, samples: int) -> np.ndarray:
@@ -738,13 +760,16 @@ def disturbance_rejection(spec: Any, plant: LinearPlant, *,
 
 # ------------------------------------------------------------- for `tddob analyze --freq`
 def frequency_section(pairs: list[tuple[LoopSpec, LinearPlant]], *,
-                      out_dir: str | Path | None = None, stem: str = "bode") -> dict[str, Any]:
+                      out_dir: str | Path | None = None, stem: str = "bode",
+                      joint_names: list[str] | None = None) -> dict[str, Any]:
     """Frequency responses of several loops (``tddob analyze --controller ... --freq``).
 
     Returns ``{"loops": [FrequencyResponse.to_dict(), ...], "png": name or None}``; with
-    ``out_dir`` a Bode-style figure of all loops is written to ``out_dir/<stem>.png``.
+    ``out_dir`` a Bode-style figure of all loops is written to ``out_dir/<stem>.png``
+    (each joint its own colour and ``joint_names``' name, each loop its own line style).
     """
-    responses = [frequency_response(spec, plant) for spec, plant in pairs]
+    responses = [frequency_response(spec, plant, joint_names=joint_names)
+                 for spec, plant in pairs]
     png = None
     if out_dir is not None:
         import matplotlib.pyplot as plt

@@ -8,7 +8,9 @@
 Prints rho (spectral radius of the closed-loop matrix), the dominant growth rate ln(rho)/T
 [1/s], its frequency [Hz] and stable (rho < 1); ``--map X,Y`` writes a heat map (PNG) and
 its arrays (JSON) into ``--out``; ``--freq`` adds the closed-loop frequency responses and
-margins (``tddob.analysis.frequency``; Bode plots into ``--out``). See docs/analysis.md.
+margins (``tddob.analysis.frequency``; Bode plots into ``--out``) and, for ``--controller``
+loops, the disk margins one joint at a time and all joints at once
+(``tddob.analysis.disk``; key ``disk_margins``). See docs/analysis.md.
 """
 
 from __future__ import annotations
@@ -229,6 +231,7 @@ def run(args: argparse.Namespace) -> int:
                               "(or give a ROBOT)")
         plant = LinearPlant.scalar(args.m, args.b if args.b is not None else 0.0)
         Mhat: Any = np.array([[args.alpha * args.mhat_scalar]])
+        joint_names: list[str] | None = None
     else:
         from tddob.cli import robot_from_args
         from tddob.model import inertia
@@ -237,6 +240,7 @@ def run(args: argparse.Namespace) -> int:
         visc = _vec(args.viscous) if args.b is None else args.b
         plant = LinearPlant.from_robot(robot, q, viscous=visc, gravity=grav)
         Mhat = args.alpha * inertia.extract(args.mhat, robot)
+        joint_names = list(robot.joint_names)
     if name in ("ct", "stddob_exact"):
         Mhat = None
     results, specs = [], []
@@ -253,11 +257,16 @@ def run(args: argparse.Namespace) -> int:
                   f"{'stable' if L.stable else 'UNSTABLE'}")
     report["loops"] = results
     if args.freq:
+        from tddob.analysis.disk import disk_margins, format_disk
         from tddob.analysis.frequency import format_margins, frequency_section
 
-        report["frequency"] = frequency_section(specs, out_dir=out_dir, stem=f"bode_{name}")
-        for fr in report["frequency"]["loops"] if not args.json else []:
-            print(f"  T = {fr['T']:g} s margins: {format_margins(fr['margins'])}")
+        report["frequency"] = frequency_section(specs, out_dir=out_dir, stem=f"bode_{name}",
+                                                joint_names=joint_names)
+        for fr, (spec_, plant_) in zip(report["frequency"]["loops"], specs, strict=True):
+            fr["disk_margins"] = disk_margins(spec_, plant_, joint_names=joint_names)
+            if not args.json:
+                print(f"  T = {fr['T']:g} s margins: {format_margins(fr['margins'])}")
+                print(f"  T = {fr['T']:g} s {format_disk(fr['disk_margins'])}")
     maps = []
     for item in args.map:
         names = [s.strip() for s in item.split(",")]

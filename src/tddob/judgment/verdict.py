@@ -149,6 +149,8 @@ class Verdict:
             s += (f"; analysis at q = {_short(p.get('q'))}: "
                   f"{'stable' if p.get('stable') else 'UNSTABLE'}, rho = {p['rho']:.6g}, "
                   f"growth {p['growth']:+.3g} 1/s")
+            if p.get("fragile"):
+                s += f"; FRAGILE: {', '.join(p.get('fragile_why') or [])}"
             if self.agrees is False:
                 s += f" (the run disagrees: the analysis is {self.note})"
         return s
@@ -267,8 +269,8 @@ def predict(robot: Robot, controller: dict[str, Any], plant: dict[str, Any],
             if "accel" not in kw and controller.get("acceleration") in ("sensor", "ideal"):
                 kw["accel"] = controller["acceleration"]
             spec = LoopSpec(str(name), kw.pop("Mhat", None), njoints=robot.nv, **kw)
-        lin = linearize(spec, LinearPlant.from_robot(robot, q, viscous=viscous,
-                                                     gravity="linearised"))
+        lplant = LinearPlant.from_robot(robot, q, viscous=viscous, gravity="linearised")
+        lin = linearize(spec, lplant)
     except (TddobError, ValueError, TypeError, np.linalg.LinAlgError) as e:
         return None, f"no prediction: {type(e).__name__}: {' '.join(str(e).split())[:120]}"
     left_out = [what for what, on in (
@@ -277,7 +279,9 @@ def predict(robot: Robot, controller: dict[str, Any], plant: dict[str, Any],
         ("sensor noise", plant.get("sensors") is not None)) if on]
     note = ("linearised at the final reference" +
             (f"; leaves out {', '.join(left_out)}" if left_out else ""))
-    return lin.summary(), note
+    from tddob.judgment.fragility import assess  # the margins' flags (fragility.py)
+
+    return {**lin.summary(), **assess(spec, lplant, stable=lin.stable)}, note
 
 
 def run_verdict(t: np.ndarray, error: np.ndarray, de: np.ndarray | None, v_ref: np.ndarray,
