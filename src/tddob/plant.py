@@ -7,7 +7,10 @@ A :class:`Plant` adds to the rigid-body dynamics of a :class:`~tddob.model.robot
 * external torque disturbances (:class:`StepDisturbance`, :class:`SinusoidDisturbance`,
   or any callable of t),
 * sensors (:class:`Sensors`: position / velocity noise, encoder quantisation, velocity by
-  differencing positions, an accelerometer), all drawn from one ``numpy`` Generator.
+  differencing positions, an accelerometer), all drawn from one ``numpy`` Generator,
+* the real interface between the law and the drive (:class:`Interface`: a torque-rate
+  limit, a drive that adds gravity compensation itself, period jitter and missed cycles;
+  the rules are :mod:`tddob.loop.contract`'s, the same on every loop strategy).
 
 The plant's equation of motion, in joint coordinates (nv,), is::
 
@@ -56,6 +59,7 @@ __all__ = [
     "StepDisturbance",
     "SinusoidDisturbance",
     "Sensors",
+    "Interface",
     "Plant",
     "friction_torque",
     "quantise",
@@ -486,6 +490,72 @@ class SensorState:
             np.copyto(a_meas, a_true)
 
 
+# -------------------------------------------------------------------------- interface
+@dataclass(frozen=True)
+class Interface:
+    """What lies between the law's command and the arm on a real robot (all off by default).
+
+    The rules, the same on every loop strategy, are :mod:`tddob.loop.contract`'s
+    (``drive_torque``, ``interface_schedule``, ``late_segments``):
+
+    * ``tau_rate_limit`` [N m/s], scalar or (nv,), > 0: the drive limits the change of the
+      applied torque per period to ``tau_rate_limit * T`` against the torque it applied over
+      the previous period (0 before the run), after the effort limit, as libfranka's
+      ``limitRate`` does against the last command (``kMaxTorqueRate`` = 1000 N m/s on a
+      Panda); the instants where it acted are counted (``metadata["interface"]``).
+    * ``drive_gravity``: the drive adds g(q_k) (of the plant's arm, evaluated at the sampling
+      instant and held over the period) to the torque it applies, as Franka's does
+      (libfranka's ``Torques`` are "joint-level torque commands without gravity and
+      friction"): the law then commands torque without gravity. The limits apply to the
+      commanded part (as libfranka's ``limitRate`` does); ``tau_applied`` is that part
+      (what the law records), and the arm feels tau_applied + g(q_k).
+    * ``jitter`` [s], >= 0: the command of instant k reaches the drive late by
+      delta_k ~ U(0, jitter) (the measurements are taken on time): the previous applied
+      torque is held over [t_k, t_k + delta_k); a command later than T is a missed cycle.
+    * ``missed_cycles``, in [0, 1): the probability that the command of an instant never
+      reaches the drive (a lost packet, an overrun): the drive holds the previous applied
+      torque over the whole period, and the law records that held torque as applied.
+
+    Lateness and misses are drawn from their own Generator, seeded from the run's seed
+    (the sensors' stream is not touched).
+    """
+
+    tau_rate_limit: float | tuple[float, ...] | None = None
+    drive_gravity: bool = False
+    jitter: float = 0.0
+    missed_cycles: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.tau_rate_limit is not None:
+            object.__setattr__(self, "tau_rate_limit", _per_joint_or_scalar(
+                "tau_rate_limit", self.tau_rate_limit, strict=True))
+        if not isinstance(self.drive_gravity, (bool, np.bool_)):
+            raise ConfigError(f"drive_gravity: expected true or false, got "
+                              f"{self.drive_gravity!r}")
+        object.__setattr__(self, "drive_gravity", bool(self.drive_gravity))
+        object.__setattr__(self, "jitter", val.nonnegative_scalar("jitter", self.jitter))
+        p = val.nonnegative_scalar("missed_cycles", self.missed_cycles)
+        if p >= 1.0:
+            raise ConfigError(f"missed_cycles: expected a probability in [0, 1), got {p:g}")
+        object.__setattr__(self, "missed_cycles", p)
+
+    @property
+    def active(self) -> bool:
+        """True when anything differs from the ideal interface."""
+        return (self.tau_rate_limit is not None or self.drive_gravity or self.jitter > 0
+                or self.missed_cycles > 0)
+
+    @property
+    def timed(self) -> bool:
+        """True when the instants' timing is random (jitter or missed cycles)."""
+        return self.jitter > 0 or self.missed_cycles > 0
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"tau_rate_limit": _jsonable(self.tau_rate_limit),
+                "drive_gravity": self.drive_gravity, "jitter": self.jitter,
+                "missed_cycles": self.missed_cycles}
+
+
 # ------------------------------------------------------------------------------ plant
 class Plant:
     """A Robot with friction, torque limits, disturbances and sensors.
@@ -501,15 +571,20 @@ class Plant:
         disturbance: None, a :class:`StepDisturbance` / :class:`SinusoidDisturbance`, a
             callable ``d(t) -> (nv,)`` [N m], or a sequence of these (summed).
         sensors: a :class:`Sensors`, or None for exact measurements.
+        interface: an :class:`Interface` (torque-rate limit, drive gravity, jitter, missed
+            cycles), or None for the ideal one.
 
     Attributes:
-        robot, friction, disturbances (tuple), sensors;
+        robot, friction, disturbances (tuple), sensors, interface (an :class:`Interface`,
+        ``Interface()`` when ideal);
+        tau_rate_limit: (nv,) the drive's torque-rate limits [N m/s] (inf = none) or None.
         tau_limit: (nv,) limits [N m] (inf = none) or None when unlimited.
     """
 
     def __init__(self, robot: Robot, *, friction: Friction | None = None,
                  tau_limit: None | str | ArrayLike = "urdf",
-                 disturbance: Any = None, sensors: Sensors | None = None) -> None:
+                 disturbance: Any = None, sensors: Sensors | None = None,
+                 interface: Interface | None = None) -> None:
         if not isinstance(robot, Robot):
             raise ConfigError(f"robot: expected a tddob Robot, got {type(robot).__name__}")
         self.robot = robot
@@ -546,6 +621,15 @@ class Plant:
         self.sensors = sensors
         if sensors is not None:  # broadcast check against nv now, not in the first step
             SensorState(sensors, nv, 1.0, np.random.default_rng(0))
+        if interface is not None and not isinstance(interface, Interface):
+            raise ConfigError(f"interface: expected an Interface or None, got "
+                              f"{type(interface).__name__}")
+        self.interface = Interface() if interface is None else interface
+        rate = self.interface.tau_rate_limit
+        self.tau_rate_limit: np.ndarray | None = (
+            None if rate is None else np.array(val.joint_vector("tau_rate_limit", rate, nv)))
+        if self.tau_rate_limit is not None:
+            self.tau_rate_limit.setflags(write=False)
 
     @staticmethod
     def _disturbance_terms(disturbance: Any, nv: int) -> tuple[Any, ...]:
@@ -619,6 +703,7 @@ class Plant:
             "tau_limit_source": self.tau_limit_source,
             "disturbances": [d.to_dict() for d in self.disturbances],
             "sensors": None if self.sensors is None else self.sensors.to_dict(),
+            "interface": self.interface.to_dict() if self.interface.active else None,
         }
 
     def __repr__(self) -> str:
@@ -631,6 +716,8 @@ class Plant:
             parts.append(f"{len(self.disturbances)} disturbance(s)")
         if self.sensors is not None:
             parts.append("sensors")
+        if self.interface.active:
+            parts.append(f"interface={self.interface}")
         return f"Plant({', '.join(parts)})"
 
 

@@ -15,7 +15,8 @@ The CLI's ``simulate``, every sweep case (a case *is* a scenario's dict), ``comp
 and the benchmark build their runs here, with **one set of defaults** (:data:`DEFAULTS`):
 
 * T = 1 ms, duration 3 s, Kp = 80, Kd = 40 (the paper's), M̂ = ``constant_part``,
-  no friction, no payload, no torque limit, exact sensors, Euler, one sub-step;
+  no friction, no payload, no torque limit, exact sensors, an ideal interface (no
+  torque-rate limit, no drive gravity, no jitter, no missed cycles), Euler, one sub-step;
 * **the start and the goal**: where ``reference.q_start`` is not given, the start is the
   neutral configuration, and the middle of a joint's range where neutral lies outside
   it; where ``q_goal`` is not given, the goal is start + 0.5 rad, or start - 0.5 rad
@@ -383,7 +384,14 @@ class BuiltScenario:
 
 
 def _plant(s: Scenario, robot: Any, true_robot: Any) -> Any:
-    from tddob.plant import Friction, Plant, Sensors, SinusoidDisturbance, StepDisturbance
+    from tddob.plant import (
+        Friction,
+        Interface,
+        Plant,
+        Sensors,
+        SinusoidDisturbance,
+        StepDisturbance,
+    )
 
     nv = robot.nv
     fr = s.friction
@@ -409,9 +417,12 @@ def _plant(s: Scenario, robot: Any, true_robot: Any) -> Any:
                                        _vec("disturbance.phase", ds["phase"], nv),
                                        _vec("disturbance.offset", ds["offset"], nv))
     tl = s.tau_limit
+    interface = Interface(tau_rate_limit=_vec("tau_rate_limit", s.tau_rate_limit, nv),
+                          drive_gravity=s.drive_gravity, jitter=s.jitter,
+                          missed_cycles=s.missed_cycles)
     return Plant(true_robot, friction=friction,
                  tau_limit=tl if isinstance(tl, str) or tl is None else _vec("tau_limit", tl, nv),
-                 disturbance=dist, sensors=sensors)
+                 disturbance=dist, sensors=sensors, interface=interface)
 
 
 # --------------------------------------------------------------------- scenario
@@ -437,6 +448,10 @@ class Scenario:
         payload: None or ``{mass, frame, com}`` (a number: kg at the last frame).
         tau_limit: the plant's torque limit: ``"urdf"`` (the default: the URDF's effort
             limits), [N m], or ``"none"`` / None (off).
+        tau_rate_limit, drive_gravity, jitter, missed_cycles: the real interface
+            (:class:`tddob.plant.Interface`): the drive's torque-rate limit [N m/s] (None:
+            none), whether the drive adds g(q) itself, the commands' lateness bound [s],
+            the probability of a missed cycle.
         disturbance: None or ``{kind: step | sinusoid, ...}``.
         noise: the sensors: None (exact) or ``{position, velocity, acceleration,
             counts_per_rev, velocity_from_position}``.
@@ -467,6 +482,10 @@ class Scenario:
     noise: Any = None
     seed: int = 0
     tau_limit: Any = "urdf"
+    tau_rate_limit: Any = None
+    drive_gravity: bool = False
+    jitter: float = 0.0
+    missed_cycles: float = 0.0
     controller_tau_limit: Any = None
     disturbance: Any = None
     substeps: Any = 1

@@ -70,6 +70,18 @@ def register(sub: Any) -> None:
     g.add_argument("--tau-limit", default="urdf",
                    help="plant torque limit: 'urdf' (the URDF's effort limits), a number "
                         "[N m], or 'none' to turn the limits off")
+    g.add_argument("--tau-rate-limit", type=float, nargs="+", default=None,
+                   help="the drive's torque-rate limit [N m/s] (scalar or per joint; a "
+                        "Panda's libfranka: 1000; default: none)")
+    g.add_argument("--drive-gravity", action="store_true",
+                   help="the drive adds g(q) itself (as Franka's does): the law commands "
+                        "torque without gravity; the limits apply to the commanded part")
+    g.add_argument("--jitter", type=float, default=D["jitter"],
+                   help="commands arrive late by U(0, JITTER) [s] (later than T: a missed "
+                        "cycle; default: 0)")
+    g.add_argument("--missed-cycles", type=float, default=D["missed_cycles"],
+                   help="probability that a command is lost and the previous torque held "
+                        "(default: 0)")
     g.add_argument("--disturbance-step", type=float, nargs="+", default=None,
                    help="a step torque disturbance [N m] (scalar or per joint; default: none)")
     g.add_argument("--disturbance-t0", type=float, default=0.0, help="its start [s]")
@@ -184,7 +196,9 @@ def scenario_of(args: argparse.Namespace) -> Any:
         "disturbance": dist, "tau_limit": _tau_limit(args.tau_limit), "T": args.T,
         "duration": args.duration, "substeps": args.substeps, "integrator": args.integrator,
         "log_every": args.log_every, "seed": args.seed, "check_reference": args.check_reference,
-        "loop": args.loop})
+        "loop": args.loop, "tau_rate_limit": _one(args.tau_rate_limit),
+        "drive_gravity": args.drive_gravity, "jitter": args.jitter,
+        "missed_cycles": args.missed_cycles})
 
 
 def _mhat_scale(text: str) -> Any:
@@ -204,7 +218,8 @@ _FLAGS = {"reference.q_start": "--q-start", "reference.q_goal": "--q-goal",
           "controller_tau_limit": "--controller-tau-limit",
           "disturbance.value": "--disturbance-step", "locked_joints": "--lock",
           "package_dirs": "--package-dir", "mhat_scale": "--mhat-scale", "Kp": "--Kp",
-          "Kd": "--Kd"}
+          "Kd": "--Kd", "tau_rate_limit": "--tau-rate-limit", "jitter": "--jitter",
+          "missed_cycles": "--missed-cycles"}
 
 
 def flag_names(e: Exception) -> Exception:
@@ -227,6 +242,8 @@ def _check_numbers(args: argparse.Namespace) -> None:
     val.nonnegative_scalar("--disturbance-t0", args.disturbance_t0)
     if args.smooth_velocity is not None:
         val.positive_scalar("--smooth-velocity", args.smooth_velocity)
+    val.nonnegative_scalar("--jitter", args.jitter)
+    val.nonnegative_scalar("--missed-cycles", args.missed_cycles)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -269,14 +269,19 @@ def predict(robot: Robot, controller: dict[str, Any], plant: dict[str, Any],
             if "accel" not in kw and controller.get("acceleration") in ("sensor", "ideal"):
                 kw["accel"] = controller["acceleration"]
             spec = LoopSpec(str(name), kw.pop("Mhat", None), njoints=robot.nv, **kw)
-        lplant = LinearPlant.from_robot(robot, q, viscous=viscous, gravity="linearised")
+        iface = plant.get("interface") or {}
+        gravity = "compensated" if iface.get("drive_gravity") else "linearised"
+        lplant = LinearPlant.from_robot(robot, q, viscous=viscous, gravity=gravity)
         lin = linearize(spec, lplant)
     except (TddobError, ValueError, TypeError, np.linalg.LinAlgError) as e:
         return None, f"no prediction: {type(e).__name__}: {' '.join(str(e).split())[:120]}"
     left_out = [what for what, on in (
         ("Coulomb friction", bool(np.any(friction.get("Fc") or 0.0))),
         ("torque limits", plant.get("tau_limit") is not None),
-        ("sensor noise", plant.get("sensors") is not None)) if on]
+        ("sensor noise", plant.get("sensors") is not None),
+        ("the torque-rate limit (saturation)", iface.get("tau_rate_limit") is not None),
+        ("jitter and missed cycles (tddob.analysis.interface_growth)",
+         bool(iface.get("jitter") or iface.get("missed_cycles")))) if on]
     note = ("linearised at the final reference" +
             (f"; leaves out {', '.join(left_out)}" if left_out else ""))
     from tddob.judgment.fragility import assess  # the margins' flags (fragility.py)

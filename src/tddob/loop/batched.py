@@ -57,7 +57,12 @@ from tddob.loop.config import ideal_gain as _ideal_gain
 from tddob.loop.contract import (
     Log,
     divergence,
+    drive_gravity,
+    drive_torque,
     finish,
+    interface_report,
+    interface_schedule,
+    late_segments,
     one_blas_thread,
     progress_bar,
     solve_ideal_loop,
@@ -262,7 +267,7 @@ def simulate_batch(plants: Plant | Sequence[Plant], controllers: Any,
                 break
             if bar is not None and (k + 1) % bar_every == 0:
                 bar.update(bar_every)
-            run.advance(t)
+            run.advance(t, k)
     if bar is not None:
         bar.update(max(0, cfg.n - bar.n))
         bar.close()
@@ -416,6 +421,20 @@ class _Batch:
         self.LIM = None if all(x is None for x in lims) else np.stack(
             [np.full(nv, np.inf) if x is None else x for x in lims])
         self.tmp = np.empty((nB, nv))
+        # the interface (plant.Interface), arm by arm: its rules are the contract's
+        self.iface = any(p.interface.active for p in plist)
+        rates = [p.tau_rate_limit for p in plist]
+        self.RATE = None if all(x is None for x in rates) else cfg.T * np.stack(
+            [np.full(nv, np.inf) if x is None else x for x in rates])
+        sched = [interface_schedule(p, cfg.n, cfg.T, s.seeds[b]) for b, p in enumerate(plist)]
+        self.late = (None if all(lt is None for lt, _ in sched) else np.stack(
+            [np.zeros(cfg.n + 1) if lt is None else lt for lt, _ in sched]))
+        self.missed = (None if all(m is None for _, m in sched) else np.stack(
+            [np.zeros(cfg.n + 1, dtype=bool) if m is None else m for _, m in sched]))
+        self.drive_on = self.RATE is not None or self.missed is not None
+        self.limited = np.zeros((cfg.n + 1, nB, nv), dtype=bool) if self.drive_on else None
+        self.grav_arms = [b for b, p in enumerate(plist) if p.interface.drive_gravity]
+        self.GR, self.GP = np.zeros((nB, nv)), np.zeros((nB, nv))  # g(q_k), g(q_{k-1})
         self.logbook = Log(cfg.n_rows, nv, (nB,), d_hat=True, order=_W_FIELDS)
         self.rows = np.zeros(nB, dtype=np.int64)  # logged rows per arm
         self.active = np.ones(nB, dtype=bool)
@@ -485,9 +504,17 @@ class _Batch:
         self.fric(self.V, self.F)
         for b, dk in self.dist_arms:
             dk(t, self.Dd[b])
+        if self.grav_arms:  # the drive's own g(q_k); before the run g_{-1} = g(q_0)
+            np.copyto(self.GP, self.GR)
+            for b in self.grav_arms:
+                self.GR[b] = drive_gravity(self.models[b], self.arm_data[b], self.Q[b])
+            if k == 0:
+                np.copyto(self.GP, self.GR)
         if self.MA is not None:
             np.subtract(self.TP, self.F, out=self.U)
             self.U += self.Dd
+            if self.grav_arms:
+                self.U += self.GP
             _aba_all(self.groups, s.threads, self.Q, self.V, self.U, self.MA)
             for b, sensor in self.sensors.items():
                 sensor.read_acceleration(self.MA[b].copy(), self.MA[b])
@@ -515,6 +542,10 @@ class _Batch:
             np.clip(TC, -self.LIM, self.LIM, out=TA)
             if s.G is not None:
                 self.saturated += (TA != TC).any(axis=1) & self.active
+        if self.drive_on:  # the drive: a missed cycle holds, the rate limit clips
+            assert self.limited is not None
+            drive_torque(TA, self.TP, self.RATE,
+                         None if self.missed is None else self.missed[:, k], self.limited[k])
         if s.ctrl_list is None:
             s.controllers.commit(TA)
         else:
@@ -522,6 +553,8 @@ class _Batch:
                 c.commit(TA[b])
         np.subtract(TA, self.F, out=self.U)
         self.U += self.Dd
+        if self.grav_arms:
+            self.U += self.GR
         _aba_all(self.groups, s.threads, self.Q, self.V, self.U, self.A)
 
     def log(self, t: float) -> None:
@@ -537,16 +570,34 @@ class _Batch:
                     lb.seen[slice(None) if self.s.ctrl_list is None else b] = True
         lb.rows = r + 1
 
-    def advance(self, t: float) -> None:
-        """5. the plant over [t_k, t_k+1): sub-steps of Euler or RK4, torque held."""
-        cfg, s = self.s.cfg, self.s
-        if self.MA is not None:
+    def advance(self, t: float, k: int = 0) -> None:
+        """5. the plant over [t_k, t_k+1): sub-steps of Euler or RK4, torque held (with
+        jitter two segments per arm, :func:`~tddob.loop.contract.late_segments`)."""
+        cfg = self.s.cfg
+        tau = self.TA + self.GR if self.grav_arms else self.TA
+        before = self.TP + self.GR if self.grav_arms else self.TP.copy()
+        if self.MA is not None or self.iface:
             np.copyto(self.TP, self.TA)
-        h = cfg.h
+        if self.late is None:
+            self._integrate(self.A, tau, t, cfg.h)
+            return
+        late = self.late[:, k]
+        h1, h2 = late_segments(cfg.T, cfg.substeps, late)
+        ts = np.full(self.s.nB, t)
+        a = _accel_all(self.groups, self.s.threads, self.Q, self.V, before, self.fric,
+                       self.dist_arms, ts, self.F, self.Dd, self.U, self.A)
+        self._integrate(a, before, ts, h1[:, None])
+        a = _accel_all(self.groups, self.s.threads, self.Q, self.V, tau, self.fric,
+                       self.dist_arms, ts + late, self.F, self.Dd, self.U, self.A)
+        self._integrate(a, tau, ts + late, h2[:, None])
+
+    def _integrate(self, a1: np.ndarray, tau: np.ndarray, t: Any, h: Any) -> None:
+        """``substeps`` steps of h (a scalar, or (B, 1) per arm from times t (B,))."""
+        cfg, s = self.s.cfg, self.s
         for j in range(cfg.substeps):
-            tj = t + j * h
+            tj = t + j * (h if np.ndim(h) == 0 else h[:, 0])
             if j > 0:
-                _accel_all(self.groups, s.threads, self.Q, self.V, self.TA, self.fric,
+                _accel_all(self.groups, s.threads, self.Q, self.V, tau, self.fric,
                            self.dist_arms, tj, self.F, self.Dd, self.U, self.A)
             if cfg.integrator == "euler":
                 np.multiply(self.A, h, out=self.tmp)
@@ -555,7 +606,7 @@ class _Batch:
                 self.TH += self.tmp
             else:
                 _rk4_all(self.groups, s.threads, self.configs, self.TH, self.V, self.A,
-                         self.TA, self.fric, self.dist_arms, tj, h, self.F, self.Dd, self.U)
+                         tau, self.fric, self.dist_arms, tj, h, self.F, self.Dd, self.U)
             if not self.vector_space:
                 self.Q[...] = self.configs(self.TH)
 
@@ -571,11 +622,18 @@ class _Batch:
                    "v0": s.v_init[b].tolist(),
                    "batch": {"index": b, "size": s.nB, "threads": s.threads}}
             spec = specs[b] if s.per_arm_specs else _arm_spec(specs[0], b, s.nB)
+            instants = cfg.n + 1 if self.diverged_at[b] is None else int(self.steps_done[b])
+            iface = interface_report(
+                s.plist[b], None if self.limited is None else self.limited[:, b],
+                None if self.missed is None else self.missed[b],
+                None if self.late is None else self.late[b], instants, cfg.T,
+                s.plist[b].robot.joint_names)
             out.append(finish(lb.arrays(rb, b), rb, s.plist[b].robot, s.plist[b], spec,
                               s.rlist[b], s.acc_mode, self.diverged_at[b], self.messages[b],
                               wall, int(self.steps_done[b]), int(self.saturated[b]), run,
                               path="batched", versions=versions,
-                              controller_object=s.clist[b] if s.per_arm_specs else None))
+                              controller_object=s.clist[b] if s.per_arm_specs else None,
+                              interface=iface))
         return out
 
 
@@ -679,14 +737,14 @@ class _BatchFriction:
 
 
 def _accel_all(groups: list[_Group], threads: int, Q: np.ndarray, V: np.ndarray,
-               TA: np.ndarray, fric: _BatchFriction, dist_arms: list[Any], t: float,
+               TA: np.ndarray, fric: _BatchFriction, dist_arms: list[Any], t: Any,
                F: np.ndarray, Dd: np.ndarray, U: np.ndarray, A: np.ndarray) -> np.ndarray:
     """A = ABA(Q, V, TA - f(V) + d(t)) (F, Dd, U are scratch, overwritten)."""
     fric(V, F)
     np.subtract(TA, F, out=U)
     if dist_arms:
         for b, dk in dist_arms:
-            dk(t, Dd[b])
+            dk(t if np.ndim(t) == 0 else float(t[b]), Dd[b])
         U += Dd
     _aba_all(groups, threads, Q, V, U, A)
     return A
@@ -694,22 +752,23 @@ def _accel_all(groups: list[_Group], threads: int, Q: np.ndarray, V: np.ndarray,
 
 def _rk4_all(groups: list[_Group], threads: int, configs: Any, TH: np.ndarray,
              V: np.ndarray, A1: np.ndarray, TA: np.ndarray, fric: _BatchFriction,
-             dist_arms: list[Any], t: float, h: float, F: np.ndarray, Dd: np.ndarray,
+             dist_arms: list[Any], t: Any, h: Any, F: np.ndarray, Dd: np.ndarray,
              U: np.ndarray) -> None:
     """One classic RK4 step for every arm, in place, in joint coordinates (the formulas
-    of :meth:`tddob.loop.contract.Arm.advance`)."""
-    def acc(th: np.ndarray, v: np.ndarray, tt: float) -> np.ndarray:
+    of :meth:`tddob.loop.contract.Arm.advance`); t, h scalars or per arm ((B,), (B, 1))."""
+    def acc(th: np.ndarray, v: np.ndarray, tt: Any) -> np.ndarray:
         return _accel_all(groups, threads, configs(th), v, TA, fric, dist_arms, tt, F, Dd, U,
                           np.empty_like(V))
 
     half = 0.5 * h
+    ht = h if np.ndim(h) == 0 else h[:, 0]  # the step in time, per arm
     v1, a1 = V.copy(), A1.copy()
     v2 = v1 + half * a1
-    a2 = acc(TH + half * v1, v2, t + half)
+    a2 = acc(TH + half * v1, v2, t + 0.5 * ht)
     v3 = v1 + half * a2
-    a3 = acc(TH + half * v2, v3, t + half)
+    a3 = acc(TH + half * v2, v3, t + 0.5 * ht)
     v4 = v1 + h * a3
-    a4 = acc(TH + h * v3, v4, t + h)
+    a4 = acc(TH + h * v3, v4, t + ht)
     c = h / 6.0
     TH += c * (v1 + 2.0 * v2 + 2.0 * v3 + v4)
     V += c * (a1 + 2.0 * a2 + 2.0 * a3 + a4)

@@ -13,17 +13,29 @@ Timing, per sampling instant t_k = k T (k = 0 .. N, N = floor(duration / T)):
    f(v_k), d(t_k) (:func:`solve_ideal_loop`). When the torque limits clip that solution the
    loop is only approximately closed: counted in ``metadata["ideal_loop_saturated_steps"]``,
    warned once and named in ``Result.message``;
-4. ``tau_applied = clip(tau_cmd, -tau_limit, tau_limit)``; the controller records it;
-5. tau_applied is held (zero-order hold) over [t_k, t_k+1) while the plant advances by
+4. ``tau_applied = clip(tau_cmd, -tau_limit, tau_limit)``, then the drive's rules of the
+   plant's :class:`~tddob.plant.Interface` (:func:`drive_torque`): on a missed cycle the
+   previous tau_applied is held; else the torque-rate limit clips it into
+   tau_applied_{k-1} ± rate T (tau_applied_{-1} = 0). The controller records it;
+5. tau_applied (plus g(q_k) when the drive adds gravity, :meth:`Arm.gravity`) is held
+   (zero-order hold) over [t_k, t_k+1) while the plant advances by
    ``substeps`` steps of h = T / substeps with Pinocchio's ABA: semi-implicit Euler
    (v <- v + h a; theta <- theta + h v) or classic RK4, in joint coordinates (fixed-base
    joints are abelian: for a continuous joint q = (cos theta, sin theta) is recomputed from
    theta); friction f(v) and the disturbance d(t) are re-evaluated at every sub-step.
+   With jitter the command arrives late by delta_k (:func:`interface_schedule`): the
+   period is two segments (:func:`late_segments`), [t_k, t_k + delta_k) under the previous
+   torque and [t_k + delta_k, t_k+1) under the new one, each of ``substeps`` steps.
+
+The interface's lateness and misses are drawn before the run from their own Generator
+(seeded from the run's seed); what the drive did is counted (:func:`interface_report`,
+``metadata["interface"]``, and the message when the rate limit acted).
 
 Logged at row k (every ``log_every``-th instant, and N itself when N is a multiple of
 log_every): the true state, the torques of steps 3/4, the reference, f(v_k), d(t_k) and
 a_k^+ = ABA(q_k, v_k, tau_applied_k - f(v_k) + d(t_k)), so each logged row satisfies
-M(q_k) a_k + h(q_k, v_k) + f_k = tau_applied_k + d_k exactly.
+M(q_k) a_k + h(q_k, v_k) + f_k = tau_applied_k + d_k exactly (+ g(q_k) on the right when
+the drive adds gravity).
 
 Divergence: at every sampling instant the state must be finite with |theta| <= q_bound
 and |v| <= v_bound. Otherwise the run stops: ``success=False``, the message gives the
@@ -50,7 +62,9 @@ from tddob.model.load import robot_source
 from tddob.result import Result, package_versions
 
 __all__ = ["Arm", "Log", "LOG_FIELDS", "solve_ideal_loop", "divergence", "finish",
-           "spec_dict", "progress_bar", "warn_ideal_saturation", "velocity_violations"]
+           "spec_dict", "progress_bar", "warn_ideal_saturation", "velocity_violations",
+           "drive_torque", "interface_schedule", "late_segments", "interface_report",
+           "drive_gravity"]
 
 log = logging.getLogger("tddob.loop")
 
@@ -82,11 +96,98 @@ def warn_ideal_saturation(t: float) -> None:
                 "loop's solution is approximate while saturated", t)
 
 
+# ------------------------------------------------------------ the interface's rules
+def interface_schedule(plant: Any, n: int, T: float, seed: int
+                       ) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """The lateness delta_k [s] (n + 1,) (None without jitter) and the missed instants
+    (n + 1,) bool (None without jitter or misses) of a run, drawn before it from their own
+    Generator (``SeedSequence(seed, spawn_key=(1,))``: the sensors' stream is untouched):
+    delta_k ~ U(0, jitter) first, then a miss with probability ``missed_cycles``; a command
+    later than T is missed too (and then not late: the previous torque holds all period)."""
+    iface = plant.interface
+    if not iface.timed:
+        return None, None
+    rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(1,)))
+    late = rng.random(n + 1) * iface.jitter if iface.jitter > 0 else None
+    missed = (rng.random(n + 1) < iface.missed_cycles if iface.missed_cycles > 0
+              else np.zeros(n + 1, dtype=bool))
+    if late is not None:
+        missed |= late >= T
+        late[missed] = 0.0
+    return late, missed
+
+
+def drive_torque(tau: np.ndarray, prev: np.ndarray, rate_step: np.ndarray | None,
+                 missed: Any, limited: np.ndarray) -> None:
+    """The drive's rules on tau_applied (..., nv), in place, after the effort limit: where
+    ``missed`` (a bool, or (...,) per arm) the previous applied torque ``prev`` is held;
+    elsewhere the rate limit clips tau into prev ± ``rate_step`` (= rate limit x T, (..., nv)
+    or None). ``limited`` (..., nv) bool is set where the rate limit changed the torque."""
+    if rate_step is not None:
+        new = np.clip(tau, prev - rate_step, prev + rate_step)
+        np.not_equal(new, tau, out=limited)
+        np.copyto(tau, new)
+    else:
+        limited.fill(False)
+    if missed is not None:
+        held = np.asarray(missed)[..., None]
+        np.copyto(tau, prev, where=held)
+        limited &= ~held
+
+
+def late_segments(T: float, substeps: int, late: Any) -> tuple[Any, Any]:
+    """The sub-step lengths (h1, h2) of a late period: ``substeps`` steps of h1 = delta / s
+    under the previous torque, then ``substeps`` of h2 = (T - delta) / s under the new one."""
+    return late / substeps, (T - late) / substeps
+
+
+def drive_gravity(model: Any, data: Any, q: np.ndarray) -> np.ndarray:
+    """g(q) that a drive with its own gravity compensation adds (Pinocchio, a copy)."""
+    return np.array(pin.computeGeneralizedGravity(model, data, q))
+
+
+def interface_report(plant: Any, limited: np.ndarray | None, missed: np.ndarray | None,
+                     late: np.ndarray | None, instants: int, T: float,
+                     names: list[str]) -> dict[str, Any] | None:
+    """What the drive did over the first ``instants`` instants (those whose command was
+    computed and kept): the rate limit's counts (instants, per joint), missed cycles and
+    lateness; None for the ideal interface."""
+    iface = plant.interface
+    if not iface.active:
+        return None
+    out: dict[str, Any] = {**iface.to_dict(), "instants": instants}
+    if limited is not None:
+        lim = limited[:instants]
+        out["rate_limited_instants"] = int(lim.any(axis=1).sum())
+        out["rate_limited_per_joint"] = dict(zip(names, lim.sum(axis=0).tolist(),
+                                                 strict=True))
+    out["missed_instants"] = 0 if missed is None else int(missed[:instants].sum())
+    if late is not None and instants:
+        out["late_mean_s"] = float(late[:instants].mean())
+        out["late_max_s"] = float(late[:instants].max())
+    return out
+
+
+def interface_message(report: dict[str, Any] | None) -> str:
+    """The message's clause for what the drive did ('' when nothing)."""
+    if not report:
+        return ""
+    parts = []
+    n = report.get("rate_limited_instants", 0)
+    if n:
+        worst = max(report["rate_limited_per_joint"].items(), key=lambda kv: kv[1])
+        parts.append(f"torque-rate limit acted at {n} of {report['instants']} instants "
+                     f"(most on {worst[0]}: {worst[1]})")
+    if report.get("missed_instants"):
+        parts.append(f"{report['missed_instants']} missed cycles (torque held)")
+    return "; ".join(parts)
+
+
 class Arm:
     """One arm's plant at run time: Pinocchio model and data, friction, disturbance,
     limits, scratch; the plant's half of the contract (forces, ABA, integration)."""
 
-    def __init__(self, plant: Any, cfg: LoopConfig) -> None:
+    def __init__(self, plant: Any, cfg: LoopConfig, seed: int = 0) -> None:
         robot = plant.robot
         self.model = robot.model
         self.data = self.model.createData()  # our own: robot.data may be in use elsewhere
@@ -100,6 +201,37 @@ class Arm:
         nv = self.nv
         self._f, self._d, self._u = np.zeros(nv), np.zeros(nv), np.zeros(nv)
         self._q = np.zeros(self.nq)
+        # the interface (plant.Interface): its rules are drive_torque / late_segments
+        self.iface = plant.interface.active
+        self.rate_step = (None if plant.tau_rate_limit is None
+                          else plant.tau_rate_limit * cfg.T)
+        self.late, self.missed = interface_schedule(plant, cfg.n, cfg.T, seed)
+        self.drive_on = self.rate_step is not None or self.missed is not None
+        self.limited = np.zeros((cfg.n + 1, nv), dtype=bool) if self.drive_on else None
+        self.grav = plant.interface.drive_gravity
+        self.g = np.zeros(nv)       # g(q_k) the drive adds at this instant (0 without)
+        self.g_prev = np.zeros(nv)  # ... and at the previous one (the accelerometer's)
+        self._started = False
+
+    def drive(self, k: int, tau_app: np.ndarray, tau_prev: np.ndarray) -> None:
+        """The drive's rules on tau_applied of instant k, in place (:func:`drive_torque`)."""
+        assert self.limited is not None
+        drive_torque(tau_app, tau_prev, self.rate_step,
+                     None if self.missed is None else self.missed[k], self.limited[k])
+
+    def gravity(self, theta: np.ndarray) -> np.ndarray:
+        """g(q_k) into ``self.g`` (the previous one kept in ``g_prev``); zeros without."""
+        np.copyto(self.g_prev, self.g)
+        if self.grav:
+            self.g[...] = drive_gravity(self.model, self.data, self.config(theta))
+            if not self._started:  # before the run the drive held the arm: g_{-1} = g(q_0)
+                np.copyto(self.g_prev, self.g)
+        self._started = True
+        return self.g
+
+    def report(self, instants: int, plant: Any) -> dict[str, Any] | None:
+        return interface_report(plant, self.limited, self.missed, self.late, instants,
+                                self.cfg.T, plant.robot.joint_names)
 
     def config(self, theta: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         """Pinocchio's q (nq,) for joint coordinates theta (theta itself when nq == nv)."""
@@ -139,11 +271,24 @@ class Arm:
         return solve_ideal_loop(M, G, np.asarray(tau0, dtype=float), hq, f, d)[1]
 
     def advance(self, theta: np.ndarray, v: np.ndarray, a1: np.ndarray, tau: np.ndarray,
-                t: float) -> None:
+                t: float, k: int = 0, tau_before: np.ndarray | None = None) -> None:
         """Hold tau over [t, t + T): ``substeps`` Euler or RK4 steps, in place on
-        (theta, v); a1 is the acceleration at t (already computed: the logged one)."""
+        (theta, v); a1 is the acceleration at t (already computed: the logged one). With
+        jitter, instant k's period is two segments (:func:`late_segments`): tau_before
+        (the torque held over the previous period's end) until t + delta_k, then tau."""
         cfg = self.cfg
-        h = cfg.h
+        if self.late is None:
+            self._integrate(theta, v, a1, tau, t, cfg.h)
+            return
+        assert tau_before is not None
+        late = float(self.late[k])
+        h1, h2 = late_segments(cfg.T, cfg.substeps, late)
+        self._integrate(theta, v, self.accel(theta, v, tau_before, t), tau_before, t, h1)
+        self._integrate(theta, v, self.accel(theta, v, tau, t + late), tau, t + late, h2)
+
+    def _integrate(self, theta: np.ndarray, v: np.ndarray, a1: np.ndarray, tau: np.ndarray,
+                   t: float, h: float) -> None:
+        cfg = self.cfg
         a = a1
         for j in range(cfg.substeps):
             tj = t + j * h
@@ -248,15 +393,20 @@ def finish(arrays: dict[str, np.ndarray], rows: int, robot: Any, plant: Any,
            controller: Any, reference: Any, acc_mode: Any, diverged_at: float | None,
            message: str, wall: float, steps_done: int, saturated_ideal: int,
            run: dict[str, Any], *, path: str,
-           versions: dict[str, str] | None = None, controller_object: Any = None) -> Result:
+           versions: dict[str, str] | None = None, controller_object: Any = None,
+           interface: dict[str, Any] | None = None) -> Result:
     """The Result of one arm from its logged arrays (theta, no q yet): drop non-finite rows
     after a divergence, add q (Pinocchio's configuration of theta), name ideal-loop
     saturation in a completed run's message, assemble the metadata. ``controller`` is the
     controller or its spec dict (then ``controller_object``, if given, is the one arm's
-    controller, for the verdict's prediction of a registered law)."""
+    controller, for the verdict's prediction of a registered law). ``interface``: what the
+    drive did (:func:`interface_report`), stored and named in a completed run's message."""
     if diverged_at is None and saturated_ideal:
         message = (f"completed; ideal acceleration loop saturated at {saturated_ideal} "
                    "sampling instants (solution approximate there)")
+    clause = interface_message(interface)
+    if diverged_at is None and clause:
+        message = f"{message}; {clause}"
     if diverged_at is not None:
         rows = _finite_prefix(arrays, rows)
         arrays = {key: arr[:rows] for key, arr in arrays.items()}
@@ -278,6 +428,7 @@ def finish(arrays: dict[str, np.ndarray], rows: int, robot: Any, plant: Any,
         "plant": plant.describe(),
         **run,
         "ideal_loop_saturated_steps": saturated_ideal,
+        **({} if interface is None else {"interface": interface}),
         "wall_time_s": wall, "steps_done": steps_done,
         "loop": path,
         "versions": package_versions() if versions is None else versions,

@@ -139,7 +139,8 @@ class _Chunk:
             self.rows.append(common + (
                 stretch(i, TA), b(i, F, 2), flat[i * W + DH * n:(i + 1) * W], b(i, TC),
                 b(i, TA), b(i, F), b(i, DD), b(i, MQ), b(i, MV), b(i, MA),
-                flat[(i - 1) * W + TA * n:i * W + (V + 1) * n], b(i + 1, TH), b(i + 1, V)))
+                flat[(i - 1) * W + TA * n:i * W + (V + 1) * n], b(i + 1, TH), b(i + 1, V),
+                b(i - 1, TA)))
 
     def block(self, blk: int, r: int, step: int = 1, first: int = 0) -> np.ndarray:
         n = self.n
@@ -157,9 +158,9 @@ def run_fused(arm: Arm, plant: Any, controller: Any, law: LinearLaw, reference: 
     sensors = plant.start_sensors(cfg.T, rng, law.acceleration == "sensor")
     lim_c = law.tau_limit
     clip = arm.lim is not None or lim_c is not None
-    merged = not clip and G is None
+    merged = not clip and G is None and not arm.drive_on
     euler1 = cfg.substeps == 1 and cfg.integrator == "euler"
-    plain = sensors is None and law.acceleration is None and euler1
+    plain = sensors is None and law.acceleration is None and euler1 and not arm.iface
     fast = merged and plain
     # with torque limits but nothing else in the way, each chunk first runs the tight loop
     # as if nothing saturated, and only a chunk where a torque exceeded a limit is run
@@ -260,7 +261,9 @@ def _steps(ch: _Chunk, r: int, k0: int, ts: np.ndarray, arm: Arm, g: dict[str, A
     # the hard sign is one ufunc call (np.sign(v, out)): skip the kernel's method
     nonlinear = (None if fk is None else np.sign if fk.plain and fk.smooth is None
                  else fk.nonlinear)
-    euler = g["P"].dot if arm.cfg.substeps == 1 and arm.cfg.integrator == "euler" else None
+    euler = (g["P"].dot if arm.cfg.substeps == 1 and arm.cfg.integrator == "euler"
+             and arm.late is None else None)
+    grav, drive = arm.grav, arm.drive_on
     G_: Any = g.get("G")
     G1: Any = g.get("G1")
     G2: Any = g.get("G2")
@@ -276,7 +279,7 @@ def _steps(ch: _Chunk, r: int, k0: int, ts: np.ndarray, arm: Arm, g: dict[str, A
     sat = np.zeros(r, dtype=bool)
     for i in range(r):
         (x_a, y_all, v, sg, th, ua, a, tva, tv_next, x_ta, y1, y2, tc, ta, f, d, mq, mv, ma,
-         um_in, th_next, v_next) = ch.rows[i]
+         um_in, th_next, v_next, ta_prev) = ch.rows[i]
         k = k0 + i
         if sensors is not None:
             if k == 0:
@@ -285,8 +288,12 @@ def _steps(ch: _Chunk, r: int, k0: int, ts: np.ndarray, arm: Arm, g: dict[str, A
                 sensors.read(th, v, mq, mv)
         if nonlinear is not None:
             nonlinear(v, sg)
+        gk = arm.gravity(th)  # the drive's own g(q_k) (zeros without)
         if accel:  # the accelerometer: a_k^- under tau(t - T)
-            a_minus = aba(model, data, th if vs else config(th), v, Gm.dot(um_in))
+            um = Gm.dot(um_in)
+            if grav:
+                um += arm.g_prev
+            a_minus = aba(model, data, th if vs else config(th), v, um)
             if sensors is None:
                 put(a_minus, ma)
             else:
@@ -307,14 +314,19 @@ def _steps(ch: _Chunk, r: int, k0: int, ts: np.ndarray, arm: Arm, g: dict[str, A
                     sat[i] = bool(np.any(ta != tc))
             else:
                 put(tc, ta)
+            if drive:  # the drive: a missed cycle holds, the rate limit clips
+                arm.drive(k, ta, ta_prev)
             G2.dot(x_ta, out=y2)
+        if grav:
+            ua += gk
         put(aba(model, data, th if vs else config(th), v, ua), a)
         if euler is not None:
             euler(tva, out=tv_next)
         else:
             put(th, th_next)
             put(v, v_next)
-            arm.advance(th_next, v_next, a, ta, float(ts[i]))
+            arm.advance(th_next, v_next, a, ta + gk if grav else ta, float(ts[i]), k,
+                        ta_prev + gk if grav else ta_prev)
     return sat
 
 

@@ -63,8 +63,10 @@ def run_reference(arm: Arm, plant: Any, controller: Any, reference: Any, cfg: Lo
         elif k > 0:
             sensors.read(theta, v, meas.q, meas.v)
         arm.forces(v, t, f, d)
+        g = arm.gravity(theta)  # the drive's own g(q_k) (zeros without)
         if meas.a is not None:  # the accelerometer: a_k^- under tau(t - T)
-            a_minus = arm.aba(theta, v, tau_prev, f, d)
+            a_minus = arm.aba(theta, v, tau_prev + arm.g_prev if arm.grav else tau_prev,
+                              f, d)
             if sensors is None:
                 np.copyto(meas.a, a_minus)
             else:
@@ -83,8 +85,11 @@ def run_reference(arm: Arm, plant: Any, controller: Any, reference: Any, cfg: Lo
                 if out["saturated"] == 0:
                     warn_ideal_saturation(t)
                 out["saturated"] += 1
+        if arm.drive_on:  # the drive: a missed cycle holds, the rate limit clips
+            arm.drive(k, tau_app, tau_prev)
         controller.commit(tau_app)
-        a = arm.aba(theta, v, tau_app, f, d)
+        tau_arm = tau_app + g if arm.grav else tau_app  # what the arm feels
+        a = arm.aba(theta, v, tau_arm, f, d)
         if k % cfg.log_every == 0:
             _log_row(logbook, t, theta, v, a, tau_cmd, tau_app, ref, f, d, controller, has_dh)
         if k == cfg.n:
@@ -92,8 +97,9 @@ def run_reference(arm: Arm, plant: Any, controller: Any, reference: Any, cfg: Lo
         if bar is not None and (k + 1) % bar_every == 0:
             bar.update(bar_every)
         # -------------------------------------------- 5. plant over [t_k, t_k+1)
+        before = tau_prev + g if arm.grav else tau_prev.copy()  # held until a late command
         np.copyto(tau_prev, tau_app)
-        arm.advance(theta, v, a, tau_app, t)
+        arm.advance(theta, v, a, tau_arm, t, k, before)
     if bar is not None:
         bar.update(max(0, cfg.n - bar.n))
         bar.close()

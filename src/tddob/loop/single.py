@@ -95,7 +95,7 @@ def simulate(plant: Plant, controller: Any, reference: Reference, *, T: float | 
     theta0 = ref0.q.copy() if q0 is None else val.finite_array("q0", q0, (nv,))
     v_init = ref0.v.copy() if v0 is None else val.finite_array("v0", v0, (nv,))
     G = ideal_gain(controller, nv) if acc_mode == "ideal" else None
-    arm = Arm(plant, cfg)
+    arm = Arm(plant, cfg, seed)
     rng = np.random.default_rng(seed)
     with one_blas_thread():
         wall = clock()
@@ -108,6 +108,8 @@ def simulate(plant: Plant, controller: Any, reference: Reference, *, T: float | 
                                          v_init, acc_mode, G, rng, robot.name)
         wall = clock() - wall
         run = {**cfg.metadata(), "seed": seed, "q0": theta0.tolist(), "v0": v_init.tolist()}
+        instants = cfg.n + 1 if out["diverged_at"] is None else out["steps_done"]
         return finish(logbook.arrays(logbook.rows), logbook.rows, robot, plant, controller,
                       reference, acc_mode, out["diverged_at"], out["message"], wall,
-                      out["steps_done"], out["saturated"], run, path=strategy)
+                      out["steps_done"], out["saturated"], run, path=strategy,
+                      interface=arm.report(instants, plant))

@@ -1,0 +1,194 @@
+"""The real interface (tddob.plant.Interface): torque-rate limit, drive gravity, jitter and
+missed cycles, the same on every loop strategy (the rules of tddob.loop.contract)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pytest
+
+from tddob.controllers import build
+from tddob.errors import ConfigError
+from tddob.loop import simulate
+from tddob.loop.batched import simulate_batch
+from tddob.loop.contract import drive_torque, interface_schedule
+from tddob.model.robot import Robot
+from tddob.plant import Friction, Interface, Plant, Sensors
+from tddob.references import Quintic, Step
+from test_loop import MHAT, Q0, QF, SAFE, assert_same
+
+T = 1e-3
+#: the smooth friction keeps sgn(v) away from rest's rounding (with gravity compensated by
+#: the drive the arm starts with zero net torque, where a hard sign amplifies 1e-16 to 5 N m)
+FRICTION = Friction(Fc=5.0, Fv=3.0, smooth_velocity=0.5)
+INTERFACES = {
+    "rate": dict(interface=Interface(tau_rate_limit=[2000.0, 800.0])),
+    "gravity+rate+limits+accelerometer": dict(
+        interface=Interface(tau_rate_limit=1500.0, drive_gravity=True),
+        tau_limit=[60.0, 25.0], sensors=Sensors(acceleration_noise=0.01)),
+    "jitter+missed": dict(interface=Interface(jitter=4e-4, missed_cycles=0.05)),
+    "all, jitter beyond T": dict(
+        interface=Interface(tau_rate_limit=1500.0, drive_gravity=True, jitter=1.2e-3,
+                            missed_cycles=0.02), tau_limit=[60.0, 25.0]),
+}
+LAWS = [("stddob", {"K": 2.0}, MHAT), ("tddob", {"accel": "sensor"}, SAFE), ("pd", {}, MHAT)]
+
+
+def _plant(two_link: Robot, key: str) -> Plant:
+    return Plant(two_link, friction=FRICTION, **INTERFACES[key])
+
+
+@pytest.mark.parametrize("key", list(INTERFACES))
+@pytest.mark.parametrize(("name", "params", "mhat"), LAWS)
+def test_every_strategy_follows_the_interface(two_link: Robot, key: str, name: str,
+                                              params: dict, mhat: Any) -> None:
+    plant = _plant(two_link, key)
+    ref = Quintic(Q0, QF, 0.2)
+
+    def make() -> Any:
+        return build(name, nv=2, Mhat=mhat, T=T, Kp=100.0, Kd=20.0, **params)
+
+    sub = {"substeps": 2, "integrator": "rk4"} if name == "tddob" else {}
+    kw = dict(duration=0.15, q0=Q0, seed=7, log_every=2, check_reference="ignore", **sub)
+    slow = simulate(plant, make(), ref, loop="reference", **kw)
+    fused = simulate(plant, make(), ref, loop="fused", **kw)
+    assert slow.success and fused.metadata["loop"] == "fused"
+    assert_same(fused, slow)
+    batch = simulate_batch(plant, [make(), make()], ref, T=T, duration=0.15, q0=Q0,
+                           seeds=[7, 8], log_every=2, check_reference="ignore", **sub)
+    assert_same(batch[0], slow)
+    assert batch[0].metadata["interface"] == slow.metadata["interface"] \
+        == fused.metadata["interface"]
+
+
+def test_rate_limit_bounds_the_applied_torque_change_and_is_reported(two_link: Robot) -> None:
+    rate = np.array([2000.0, 800.0])
+    plant = Plant(two_link, interface=Interface(tau_rate_limit=rate.tolist()))
+    ctrl = build("stddob", nv=2, Mhat=MHAT, T=T, Kp=100.0, Kd=20.0)
+    r = simulate(plant, ctrl, Step(None, QF), duration=0.1, q0=Q0, check_reference="ignore")
+    tau = np.vstack([np.zeros(2), r.tau_applied])  # tau_applied_{-1} = 0
+    step = np.abs(np.diff(tau, axis=0))
+    assert np.all(step <= rate * T * (1 + 1e-12))
+    limited = np.abs(r.tau_applied - r.tau_cmd) > 0
+    rep = r.metadata["interface"]
+    assert rep["rate_limited_instants"] == int(limited.any(axis=1).sum()) > 10
+    assert rep["rate_limited_per_joint"] == {"joint1": int(limited[:, 0].sum()),
+                                             "joint2": int(limited[:, 1].sum())}
+    assert f"torque-rate limit acted at {rep['rate_limited_instants']} of 101" in r.message
+    assert r.metadata["plant"]["interface"]["tau_rate_limit"] == [2000.0, 800.0]
+    assert r.verdict.saturated > 0  # the rate limit is saturation: the verdict's evidence
+
+
+def test_drive_gravity_holds_the_arm_with_a_law_that_ignores_gravity(two_link: Robot) -> None:
+    # PD without gravity compensation, started at rest at its goal: only the drive's g(q)
+    # holds the arm (without it, the arm sags by tens of mrad in 0.2 s)
+    ctrl = lambda: build("pd", nv=2, Mhat=MHAT, T=T, Kp=100.0, Kd=20.0)  # noqa: E731
+    ref = Step(None, Q0)
+    held = simulate(Plant(two_link, interface=Interface(drive_gravity=True)), ctrl(), ref,
+                    duration=0.2, q0=Q0)
+    sags = simulate(Plant(two_link), ctrl(), ref, duration=0.2, q0=Q0)
+    assert np.abs(held.error).max() < 1e-9 < 1e-2 < np.abs(sags.error).max()
+    # the logged row: M a + h + f = tau_applied + g(q) + d, tau_applied without gravity
+    k = 50
+    q, v = held.q[k], held.v[k]
+    lhs = two_link.mass_matrix(q) @ held.a[k] + two_link.nonlinear_effects(q, v)
+    np.testing.assert_allclose(lhs, held.tau_applied[k] + two_link.gravity(q), atol=1e-9)
+    assert np.abs(held.tau_applied).max() < 1e-6
+
+
+def test_missed_cycles_hold_the_previous_torque_and_are_seeded(two_link: Robot) -> None:
+    plant = Plant(two_link, interface=Interface(missed_cycles=0.2))
+    run = lambda seed: simulate(plant, build("pd", nv=2, Mhat=MHAT, T=T, Kp=100.0,  # noqa
+                                             Kd=20.0), Quintic(Q0, QF, 0.2), duration=0.1,
+                                q0=Q0, seed=seed, check_reference="ignore")
+    a, b, c = run(3), run(3), run(4)
+    _, missed = interface_schedule(plant, 100, T, 3)
+    assert missed is not None and 5 < missed.sum() < 40
+    assert a.metadata["interface"]["missed_instants"] == int(missed.sum())
+    prev = np.vstack([np.zeros(2), a.tau_applied[:-1]])
+    np.testing.assert_array_equal(a.tau_applied[missed], prev[missed])
+    assert not np.array_equal(a.tau_applied[~missed], prev[~missed])
+    np.testing.assert_array_equal(a.theta, b.theta)
+    assert not np.array_equal(a.theta, c.theta)
+    assert f"{int(missed.sum())} missed cycles (torque held)" in a.message
+
+
+def test_jitter_late_commands_and_later_than_T_is_missed(two_link: Robot) -> None:
+    plant = Plant(two_link, interface=Interface(jitter=1.5 * T))
+    late, missed = interface_schedule(plant, 2000, T, 0)
+    assert late is not None and missed is not None
+    assert 0 < late.max() < T and np.all(late[missed] == 0.0)
+    assert abs(missed.mean() - 1 / 3) < 0.05  # P(U(0, 1.5 T) >= T) = 1/3
+    # a late command moves the arm less over its period than one on time
+    ctrl = lambda: build("pd", nv=2, Mhat=MHAT, T=T, Kp=100.0, Kd=20.0)  # noqa: E731
+    kw = dict(duration=0.02, q0=Q0, check_reference="ignore")
+    on_time = simulate(Plant(two_link), ctrl(), Step(None, QF), **kw)
+    small = simulate(Plant(two_link, interface=Interface(jitter=0.5 * T)), ctrl(),
+                     Step(None, QF), **kw)
+    assert 0 < np.abs(small.theta - on_time.theta).max() < 1e-2
+    assert small.metadata["interface"]["late_max_s"] < 0.5 * T
+
+
+def test_drive_torque_rule() -> None:
+    tau, prev = np.array([5.0, -5.0, 0.5]), np.array([1.0, 1.0, 0.0])
+    limited = np.zeros(3, dtype=bool)
+    drive_torque(tau, prev, np.array([1.0, 1.0, 1.0]), False, limited)
+    np.testing.assert_array_equal(tau, [2.0, 0.0, 0.5])
+    np.testing.assert_array_equal(limited, [True, True, False])
+    tau = np.array([[5.0, 5.0], [5.0, 5.0]])
+    limited = np.zeros((2, 2), dtype=bool)
+    drive_torque(tau, np.zeros((2, 2)), None, np.array([True, False]), limited)
+    np.testing.assert_array_equal(tau, [[0.0, 0.0], [5.0, 5.0]])
+    assert not limited.any()
+
+
+@pytest.mark.parametrize(("kw", "message"), [
+    ({"tau_rate_limit": -1.0}, "tau_rate_limit: expected every entry > 0.0, got -1.0"),
+    ({"tau_rate_limit": [1.0, 0.0]}, "tau_rate_limit: expected every entry > 0.0"),
+    ({"jitter": -1e-3}, "jitter: expected a finite number >= 0, got -0.001"),
+    ({"missed_cycles": 1.0}, "missed_cycles: expected a probability in [0, 1), got 1"),
+    ({"drive_gravity": "yes"}, "drive_gravity: expected true or false, got 'yes'"),
+])
+def test_interface_errors_are_one_line(kw: dict, message: str) -> None:
+    with pytest.raises(ConfigError) as e:
+        Interface(**kw)
+    assert message in str(e.value) and "\n" not in str(e.value)
+
+
+def test_rate_limit_per_joint_must_match_nv(two_link: Robot) -> None:
+    with pytest.raises(Exception, match=r"tau_rate_limit: expected a scalar or shape \(2,\)"):
+        Plant(two_link, interface=Interface(tau_rate_limit=[1.0, 2.0, 3.0]))
+
+
+def test_scenario_keys_build_the_interface() -> None:
+    from tddob.scenario import Scenario
+
+    s = Scenario(robot="two_link", tau_rate_limit=[1000.0, 500.0], drive_gravity=True,
+                 jitter=1e-4, missed_cycles=0.01)
+    plant = s.build().plant
+    assert plant.interface == Interface(tau_rate_limit=(1000.0, 500.0), drive_gravity=True,
+                                        jitter=1e-4, missed_cycles=0.01)
+    assert Scenario.from_json(s.to_json()) == s
+    assert not Scenario(robot="two_link").build().plant.interface.active
+    with pytest.raises(ConfigError, match=r"^tau_rate_limit: expected a scalar or 2 values"):
+        Scenario(robot="two_link", tau_rate_limit=[1.0, 2.0, 3.0]).build()
+
+
+def test_cli_flags(tmp_path: Any, capsys: pytest.CaptureFixture[str]) -> None:
+    import json
+
+    from tddob.cli import main
+
+    code = main(["simulate", "two_link", "--controller", "stddob", "--tau-rate-limit", "1000",
+                 "--drive-gravity", "--jitter", "2e-4", "--missed-cycles", "0.05",
+                 "--duration", "0.1", "--q-start", "0.7854", "-0.7854", "--q-goal", "1.355",
+                 "0.7854", "--out", str(tmp_path / "r"), "--no-plots", "--json"])
+    out = json.loads(capsys.readouterr().out)
+    assert code == 0 and "torque-rate limit acted at" in out["message"]
+    assert out["scenario"]["drive_gravity"] is True and out["scenario"]["jitter"] == 2e-4
+    code = main(["simulate", "two_link", "--missed-cycles", "1.5", "--duration", "0.01",
+                 "--out", str(tmp_path / "bad")])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and err.endswith(
+        "--missed-cycles: expected a probability in [0, 1), got 1.5") and "\n" not in err
