@@ -35,6 +35,16 @@ def test_the_notebooks_exist() -> None:
     readme = (NOTEBOOKS / "README.md").read_text(encoding="utf-8")
     for p in PATHS:
         assert p.name in readme, f"notebooks/README.md does not describe {p.name}"
+    # the README's way to open them exists: the extra it names installs a front end
+    try:
+        import tomllib
+    except ImportError:  # Python 3.10
+        import tomli as tomllib  # type: ignore[no-redef]
+
+    extra = tomllib.loads((NOTEBOOKS.parent / "pyproject.toml").read_text(encoding="utf-8"))[
+        "project"]["optional-dependencies"]["notebooks"]
+    assert "tddob[notebooks]" in readme and "jupyter lab" in readme
+    assert any(d.startswith("jupyterlab") for d in extra), extra
 
 
 @pytest.mark.parametrize("path", PATHS, ids=[p.stem for p in PATHS])
@@ -63,6 +73,11 @@ def test_notebook_runs(path: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPat
     tmp.mkdir()
     monkeypatch.setenv("TMPDIR", str(tmp))  # the kernel inherits it: mkdtemp() lands here
     nb = nbformat.reads(before.decode("utf-8"), as_version=4)
+    # a deprecated API called by the notebook's own code is an error (issue 23: notebook 01
+    # called inertia.safe_alpha): the warning's module is the kernel's __main__
+    nb.cells.insert(0, nbformat.v4.new_code_cell(
+        "import warnings\nwarnings.filterwarnings('error', category=DeprecationWarning, "
+        "module='__main__')"))
     client = NotebookClient(nb, timeout=300, kernel_name="python3",
                             resources={"metadata": {"path": str(cwd)}})
     client.execute()  # raises CellExecutionError on the first failing cell

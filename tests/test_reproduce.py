@@ -67,6 +67,11 @@ def test_reproduce_writes_every_output(tmp_path: Path) -> None:
     for c in res.claims:
         assert c["verdict"] in text
     assert not list(tmp_path.glob(".*"))  # no temporary files left behind
+    # the CLI's "Figures:" line names every figure written (errors.png, long_horizon.png too)
+    from tddob.cli.reproduce import figure_files
+
+    assert sorted(Path(p).name for p in figure_files(res.files)) == sorted(
+        p.name for p in tmp_path.glob("*.png"))
 
 
 def test_cli_reproduce_json(tmp_path: Path) -> None:

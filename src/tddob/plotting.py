@@ -34,10 +34,30 @@ def save(fig: Any, path: Path | None) -> Any:
 
 
 def bin_max(t: np.ndarray, x: np.ndarray, bin_s: float) -> tuple[np.ndarray, np.ndarray]:
-    """(bin centres [s], max of x per bin of ``bin_s`` seconds), empty bins left out."""
-    idx = np.floor(np.asarray(t) / bin_s).astype(int)
-    n = int(idx[-1]) + 1
+    """(bin centres [s], max of x per bin of ``bin_s`` seconds), empty bins left out.
+
+    Bins are [k bin_s, (k + 1) bin_s). A last bin that the samples cover for less than half
+    its width (e.g. the single sample at t = 5.0 s of a 5 s run) is merged into the bin
+    before it when that one holds samples, as numpy.histogram closes its last bin: a max
+    over a few samples would read as a sudden drop at the end of an envelope. A last bin
+    covered for half its width or more stays, centred on the part the samples cover.
+    """
+    t = np.asarray(t, dtype=float)
+    x = np.asarray(x, dtype=float)
+    if t.size == 0:
+        return np.zeros(0), np.zeros(0)
+    idx = np.floor(t / bin_s).astype(int)
+    first, last = int(idx[0]), int(idx[-1])
+    covered = float(t[-1]) - last * bin_s
+    if last > first and covered < 0.5 * bin_s and np.any(idx == last - 1):
+        idx[idx == last] = last - 1
+        last -= 1
+        covered = bin_s
+    n = last + 1
     env = np.full(n, np.nan)
     np.fmax.at(env, idx, x)
+    centres = (np.arange(n) + 0.5) * bin_s
+    if covered < bin_s:
+        centres[last] = last * bin_s + 0.5 * covered
     keep = np.isfinite(env)
-    return ((np.arange(n) + 0.5) * bin_s)[keep], env[keep]
+    return centres[keep], env[keep]

@@ -46,5 +46,10 @@ def run(args: argparse.Namespace) -> int:
     if res.recommendation and res.recommendation.get("label"):
         print(f"Recommended: {res.recommendation['label']}")
     print(f"Report:  {res.files['REPORT.md']}")
-    print(f"Figures: {', '.join(res.files[k] for k in res.files if k.startswith('fig'))}")
+    print(f"Figures: {', '.join(figure_files(res.files))}")
     return 0
+
+
+def figure_files(files: dict[str, str]) -> list[str]:
+    """Every figure the reproduction wrote (each .png, errors.png and long_horizon.png too)."""
+    return [p for p in files.values() if str(p).endswith(".png")]

@@ -253,6 +253,11 @@ def evaluate_claims(m5: Mapping[str, Sequence[Mapping[str, Any]]],
 
 
 # ------------------------------------------------------------------------------ figures
+def panel_letter(k: int) -> str:
+    """The letter of a figure's k-th panel (row by row): a, b, c, ... (every panel its own)."""
+    return "abcdefghijklmnopqrstuvwxyz"[k]
+
+
 #: line styles / markers cycled over the series of one figure (every curve visible)
 _STYLES = (("C0", "-", "o"), ("C3", "--", "s"), ("C2", "-.", "^"), ("C1", ":", "v"))
 
@@ -275,7 +280,7 @@ def _envelope_or_line(ax: Any, t: np.ndarray, y: np.ndarray, style: tuple[str, s
     lo = mean + minimum_filter1d(y - mean, width, mode="nearest")  # ... and the band around it
     hi = mean + maximum_filter1d(y - mean, width, mode="nearest")
     ax.fill_between(t, lo, hi, color=col, alpha=0.3, lw=0,
-                    label=f"{label} (min-max envelope: oscillates faster than drawn)")
+                    label=f"{label}\n(min-max envelope: oscillates faster than drawn)")
     ax.plot(t, mean, color=col, ls=ls, lw=1.0, marker=mk,
             markevery=max(1, t.size // 12), ms=4)
 
@@ -300,7 +305,7 @@ def figure_tracking(results: Mapping[str, Any], keys: Sequence[str], title: str,
                 ax.axvline(dv, color="r", ls=":", lw=1)
                 ax.annotate(f"diverged {dv:.2f} s", (dv, 0.5), xycoords=("data", "axes fraction"),
                             color="r", fontsize=8, rotation=90)
-            ax.set_title(f"({'ab'[j]}) Joint {j + 1}: {labels[key]}", fontsize=9)
+            ax.set_title(f"({panel_letter(2 * i + j)}) Joint {j + 1}: {labels[key]}", fontsize=9)
             ax.set_xlabel("time [s]")
             ax.set_ylabel("position [rad]")
             ax.set_xlim(0, horizon)

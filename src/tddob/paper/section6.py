@@ -210,7 +210,7 @@ def figure13(runs: dict[str, list[Any]], path: Any = None) -> Any:
     _draw_row(axes[1], runs, "e")
     for j in range(2):
         axes[0, j].set_title(f"({'ab'[j]}) Joint {j + 1}", fontsize=9)
-        axes[1, j].set_title(f"({'ab'[j]}) Joint {j + 1}, zoom ±0.2° after 1 s", fontsize=9)
+        axes[1, j].set_title(f"({'cd'[j]}) Joint {j + 1}, zoom ±0.2° after 1 s", fontsize=9)
         axes[1, j].set_xlim(1.0, None)
         axes[1, j].set_ylim(-0.2, 0.2)
     fig.suptitle("Fig. 13 (simulated experiment): tracking errors, M̂ = diag(0.3, 0.5), k = 1")
