@@ -192,3 +192,55 @@ def test_cli_flags(tmp_path: Any, capsys: pytest.CaptureFixture[str]) -> None:
     err = capsys.readouterr().err.strip()
     assert code == 2 and err.endswith(
         "--missed-cycles: expected a probability in [0, 1), got 1.5") and "\n" not in err
+
+
+@pytest.mark.parametrize("mode", [{"anti_windup": "none"},
+                                  {"anti_windup": "back_calculation", "aw_gain": 0.3}])
+def test_anti_windup_on_every_strategy(two_link: Robot, mode: dict) -> None:
+    plant = Plant(two_link, friction=FRICTION, tau_limit=[60.0, 25.0],
+                  interface=Interface(tau_rate_limit=[2000.0, 800.0], missed_cycles=0.05))
+    ref = Quintic(Q0, QF, 0.2)
+
+    def make() -> Any:
+        return build("stddob", nv=2, Mhat=MHAT, T=T, Kp=100.0, Kd=20.0, D=1.0, **mode)
+
+    kw = dict(duration=0.15, q0=Q0, seed=3, check_reference="ignore")
+    slow = simulate(plant, make(), ref, loop="reference", **kw)
+    assert_same(simulate(plant, make(), ref, loop="fused", **kw), slow)
+    batch = simulate_batch(plant, [make(), make()], ref, T=T, duration=0.15, q0=Q0,
+                           seeds=[3, 4], check_reference="ignore")
+    assert_same(batch[0], slow)
+
+
+def test_anti_windup_is_one_law_when_nothing_saturates_and_differs_when_it_does(
+        two_link: Robot) -> None:
+    ref = Quintic(Q0, QF, 0.5)
+    kw = dict(duration=0.3, q0=Q0, check_reference="ignore")
+
+    def run(plant: Plant, **mode: Any) -> Any:
+        return simulate(plant, build("stddob", nv=2, Mhat=MHAT, T=T, Kp=100.0, Kd=20.0,
+                                     **mode), ref, **kw)
+
+    free = Plant(two_link, tau_limit=None)
+    a, n = run(free), run(free, anti_windup="none")
+    b = run(free, anti_windup="back_calculation", aw_gain=1.0)
+    np.testing.assert_allclose(n.theta, a.theta, atol=1e-10)
+    np.testing.assert_array_equal(b.theta, a.theta)
+    # under the rate limit the command of "none" runs away from the applied torque (its
+    # accumulator integrates what the drive refused); "applied" stays on it
+    lim = Plant(two_link, tau_limit=None, interface=Interface(tau_rate_limit=300.0))
+    a, n = run(lim), run(lim, anti_windup="none")
+    gap = lambda r: float(np.abs(r.tau_cmd - r.tau_applied).max())  # noqa: E731
+    assert gap(n) > 10 * gap(a)
+
+
+@pytest.mark.parametrize(("kw", "message"), [
+    ({"anti_windup": "clamp"}, "anti_windup: expected one of applied, back_calculation, none"),
+    ({"anti_windup": "back_calculation", "aw_gain": 1.5},
+     "aw_gain: expected a tracking gain in (0, 1], got 1.5"),
+    ({"aw_gain": 0.2}, "aw_gain: only with anti_windup='back_calculation', got aw_gain=0.2"),
+])
+def test_anti_windup_errors(kw: dict, message: str) -> None:
+    with pytest.raises(ConfigError) as e:
+        build("stddob", nv=2, Mhat=MHAT, T=T, Kp=100.0, Kd=20.0, **kw)
+    assert message in str(e.value)

@@ -118,8 +118,8 @@ CONTROLLERS: dict[str, ControllerInfo] = {
         lambda **kw: TDDOB(TDDOBSpec(**kw))),
     "stddob": ControllerInfo(
         "stddob", "STD DOB schemes 2-3 (no acceleration); D: damping, not in the paper", False,
-        {"K": 1.0, "D": 0.0, "K_side": "left"}, std_dob.PAPER_EQ,
-        lambda **kw: STDDOB(STDDOBSpec(**kw))),
+        {"K": 1.0, "D": 0.0, "K_side": "left", "anti_windup": "applied", "aw_gain": 0.5},
+        std_dob.PAPER_EQ, lambda **kw: STDDOB(STDDOBSpec(**kw))),
     "stddob_exact": ControllerInfo(
         "stddob_exact", "ORACLE STD DOB with M(q) at the measured q (Fig. 9; ignores Mhat)",
         True, {"K": 1.0, "D": 0.0, "K_side": "left"}, std_dob_exact.PAPER_EQ, _stddob_exact,

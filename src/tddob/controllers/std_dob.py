@@ -12,7 +12,23 @@ error weighted by k_j in every joint's torque); both coincide for a scalar K or 
 diagonal M̂.
 
 tau(t - T) is the torque *applied* over the previous period (``commit``), so the
-accumulator cannot wind up under saturation.
+accumulator cannot wind up under saturation: the velocity form's own anti-windup, which
+needs the drive to report the torque it applied.
+
+Anti-windup (``anti_windup``, part of the law: the state update of the LinearLaw; the loop
+supplies the saturation). With tau_raw = K M̂ Ū_s + s(t - T) - D q̇ the law's unsaturated
+command, the accumulator takes
+
+    s(t) = tau_raw + D q̇ + k_aw (tau_applied - tau_raw)
+
+* ``"applied"`` (the default, the paper's reading): k_aw = 1, s = tau_applied + D q̇;
+* ``"back_calculation"``: k_aw = ``aw_gain`` in (0, 1] (the tracking gain T / T_t of
+  back-calculation: the accumulator is pulled towards the applied torque at that rate);
+* ``"none"``: k_aw = 0, s integrates the law's own unsaturated command (what a port that
+  never reads the drive's torque does: it winds up under any saturation, an effort or a
+  rate limit, a missed cycle).
+
+In the linear region (tau_applied = tau_raw) the three are one law.
 
 Damping (NOT in the paper, off by default): ``D`` > 0 adds -D q̇ *outside* the
 accumulator,
@@ -38,11 +54,21 @@ import numpy as np
 from tddob import _validate as val
 from tddob.controllers import _common as cm
 from tddob.controllers.linear import LawBuilder, LinearController, LinearLaw
+from tddob.errors import ConfigError
 
-__all__ = ["STDDOBSpec", "STDDOB", "std_dob_torque", "std_dob_law", "K_SIDES"]
+__all__ = ["STDDOBSpec", "STDDOB", "std_dob_torque", "std_dob_law", "K_SIDES",
+           "ANTI_WINDUP", "aw_gain_of"]
 
 PAPER_EQ = "eq. (17)-(18)"
 K_SIDES = ("left", "right")
+#: what the accumulator takes (see the module docstring)
+ANTI_WINDUP = ("applied", "back_calculation", "none")
+
+
+def aw_gain_of(spec: Any) -> float:
+    """k_aw of s = tau_raw + D q̇ + k_aw (tau_applied - tau_raw): 1, ``aw_gain`` or 0."""
+    mode = getattr(spec, "anti_windup", "applied")
+    return {"applied": 1.0, "none": 0.0}.get(mode, float(getattr(spec, "aw_gain", 1.0)))
 
 
 def KM(Mhat: np.ndarray, K: np.ndarray, K_side: str) -> np.ndarray:
@@ -72,7 +98,8 @@ def std_dob_torque(q_d: np.ndarray, v_d: np.ndarray, q: np.ndarray, v: np.ndarra
 def std_dob_law(spec: Any, Mhat: np.ndarray | None = None) -> LinearLaw:
     """The law as a :class:`~tddob.controllers.linear.LinearLaw`; state s_prev.
 
-    tau = K M̂ Ū_s + s_prev - D v, d_hat = s_prev, s_prev+ = tau_applied + D v.
+    tau = K M̂ Ū_s + s_prev - D v, d_hat = s_prev, s_prev+ = tau_raw + D v + k_aw
+    (tau_applied - tau_raw) (:func:`aw_gain_of`; k_aw = 1: tau_applied + D v).
     ``Mhat`` overrides ``spec.Mhat`` (the oracle's linearisation uses M(q0)).
     """
     Mh = spec.Mhat if Mhat is None else Mhat
@@ -81,9 +108,13 @@ def std_dob_law(spec: Any, Mhat: np.ndarray | None = None) -> LinearLaw:
     A, B = cm.Mhat_times_diag(KMh, spec.Kp), cm.Mhat_times_diag(KMh, spec.Kd)
     one = np.ones(nv)
     b = LawBuilder(nv, spec.T, ("s_prev",), ("tau", "d_hat"), lead=Mh.shape[:-2])
-    b.y("tau", {"q_d": A, "v_d": B, "q": -A, "v": -B - np.diag(spec.D), "s_prev": one})
+    tau_raw = {"q_d": A, "v_d": B, "q": -A, "v": -B - np.diag(spec.D), "s_prev": one}
+    b.y("tau", tau_raw)
     b.y("d_hat", {"s_prev": one})
-    b.x("s_prev", {"tau": one, "v": spec.D})
+    k_aw = aw_gain_of(spec)
+    b.x("s_prev", {"tau": k_aw * one, "v": spec.D})
+    if k_aw != 1.0:
+        b.x("s_prev", {key: (1.0 - k_aw) * np.asarray(g) for key, g in tau_raw.items()})
     return b.build(tau_limit=spec.tau_limit, name=spec.name)
 
 
@@ -92,6 +123,15 @@ def _check_std_options(spec: Any, nv: int) -> None:
     s(spec, "K", val.joint_vector("K", spec.K, nv, minimum=0.0, strict=True))
     s(spec, "D", val.joint_vector("D", spec.D, nv, minimum=0.0))
     s(spec, "K_side", val.choice("K_side", spec.K_side, K_SIDES))
+    if hasattr(spec, "anti_windup"):
+        s(spec, "anti_windup", val.choice("anti_windup", spec.anti_windup, ANTI_WINDUP))
+        g = float(val.finite_array("aw_gain", spec.aw_gain, ()))
+        if not 0.0 < g <= 1.0:
+            raise ConfigError(f"aw_gain: expected a tracking gain in (0, 1], got {g:g}")
+        if spec.anti_windup != "back_calculation" and g != 0.5:
+            raise ConfigError(f"aw_gain: only with anti_windup='back_calculation', got "
+                              f"aw_gain={g:g} with anti_windup={spec.anti_windup!r}")
+        s(spec, "aw_gain", g)
 
 
 @dataclass(frozen=True, eq=False)
@@ -108,6 +148,9 @@ class STDDOBSpec:
         D: scalar or (nv,) damping >= 0 [N m s/rad] outside the accumulator (not in the
             paper; 0 = off).
         K_side: "left" (K M̂, eq. 17) or "right" (M̂ K).
+        anti_windup: what the accumulator takes: "applied" (tau_applied, the default),
+            "back_calculation" (gain ``aw_gain``) or "none" (the law's own command).
+        aw_gain: the back-calculation gain k_aw in (0, 1] (default 0.5).
     """
 
     nv: int
@@ -119,6 +162,8 @@ class STDDOBSpec:
     K: Any = 1.0
     D: Any = 0.0
     K_side: str = "left"
+    anti_windup: str = "applied"
+    aw_gain: Any = 0.5
 
     name = "stddob"
 
@@ -133,6 +178,7 @@ class STDDOBSpec:
                 "Kp": cm.array_to_list(self.Kp), "Kd": cm.array_to_list(self.Kd),
                 "tau_limit": cm.array_to_list(self.tau_limit), "K": cm.array_to_list(self.K),
                 "D": cm.array_to_list(self.D), "K_side": self.K_side,
+                "anti_windup": self.anti_windup, "aw_gain": self.aw_gain,
                 "damping_not_in_paper": bool(np.any(self.D > 0))}
 
 
