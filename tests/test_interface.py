@@ -244,3 +244,36 @@ def test_anti_windup_errors(kw: dict, message: str) -> None:
     with pytest.raises(ConfigError) as e:
         build("stddob", nv=2, Mhat=MHAT, T=T, Kp=100.0, Kd=20.0, **kw)
     assert message in str(e.value)
+
+
+def test_analysis_held_torque_and_delay(two_link: Robot) -> None:
+    from tddob.analysis import (
+        LinearPlant,
+        LoopSpec,
+        closed_loop,
+        discretize,
+        held_torque_loops,
+        interface_growth,
+        missed_cycle_growth,
+    )
+
+    plant = LinearPlant.from_robot(two_link, QF, viscous=3.0, gravity="linearised")
+    std = LoopSpec("stddob", MHAT, T, Kp=80.0, Kd=40.0)
+    run, _ = held_torque_loops(std, plant)
+    lam = np.sort(np.abs(np.linalg.eigvals(closed_loop(std, plant)[0])))
+    lam_run = np.sort(np.abs(np.linalg.eigvals(run)))
+    np.testing.assert_allclose(lam_run[-lam.size:], lam, atol=1e-12)  # + zeros for p
+    assert np.all(lam_run[:-lam.size] < 1e-12)
+    # an independent PD loop missing every other command: x2 = Ad x1 + Bd u0
+    pd = LoopSpec("pd", MHAT, T, Kp=80.0, Kd=40.0)
+    Ad, Bd = discretize(plant, T)
+    L = -MHAT @ np.hstack([80.0 * np.eye(2), 40.0 * np.eye(2)])
+    two = Ad @ (Ad + Bd @ L) + Bd @ L
+    rho = float(np.max(np.abs(np.linalg.eigvals(two))))
+    assert missed_cycle_growth(pd, plant, 2) == pytest.approx(np.log(rho) / (2 * T), rel=1e-9)
+    g = interface_growth(std, plant)
+    assert g["missed_every"][100] == pytest.approx(g["nominal"], abs=1e-3)
+    # without anti-windup a missed command is integrated as if applied: misses destabilise
+    none = LoopSpec("stddob", MHAT, T, Kp=80.0, Kd=40.0, params={"anti_windup": "none"})
+    assert interface_growth(none, plant)["nominal"] == pytest.approx(g["nominal"], abs=1e-9)
+    assert missed_cycle_growth(none, plant, 5) > 2.0 > missed_cycle_growth(std, plant, 5)

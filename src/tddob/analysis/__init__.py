@@ -21,6 +21,7 @@ from tddob.analysis.frequency import (
     noise_to_torque_gain,
     stability_margins,
 )
+from tddob.analysis.interface import held_torque_loops, interface_growth, missed_cycle_growth
 from tddob.analysis.linear_sim import LinearRun, measure_growth, simulate_linear
 from tddob.analysis.loops import (
     ACCEL_SOURCES,
@@ -39,6 +40,7 @@ from tddob.analysis.maps import MAP_PARAMETERS, StabilityMap, stability_map
 from tddob.analysis.spec import loop_spec, spec_from
 
 __all__ = [
+    "held_torque_loops", "interface_growth", "missed_cycle_growth",
     "ACCEL_SOURCES", "LOOP_CONTROLLERS", "MAP_PARAMETERS",
     "LinearPlant", "Linearization", "LoopSpec", "StabilityMap", "LinearRun",
     "closed_loop", "discretize", "eigen_summary", "gravity_stiffness", "linearize",

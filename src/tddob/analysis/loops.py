@@ -207,8 +207,17 @@ def _memory_block(law: Any) -> slice | None:
 
 def _controller_blocks(spec: LoopSpec, plant: LinearPlant) -> tuple[
         np.ndarray, np.ndarray, np.ndarray, np.ndarray, list[str]]:
-    """(Lx, Lc, Nx, Nc, names of the controller states) of u = Lx x + Lc c, c+ = Nx x + Nc c,
-    derived from the controller's LinearLaw with the reference at rest (q_d = q0): its
+    """(Lx, Lc, Nx, Nc, names): :func:`controller_parts` with the applied torque u."""
+    Lx, Lc, N0x, N0c, Ec, names = controller_parts(spec, plant)
+    return Lx, Lc, N0x + Ec @ Lx, N0c + Ec @ Lc, names
+
+
+def controller_parts(spec: LoopSpec, plant: LinearPlant) -> tuple[
+        np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, list[str]]:
+    """(Lx, Lc, N0x, N0c, Ec, names of the controller states) of the command
+    u = Lx x + Lc c and c+ = N0x x + N0c c + Ec tau_applied (tau_applied = u but for a
+    held torque, :mod:`tddob.analysis.interface`), derived from the controller's LinearLaw
+    with the reference at rest (q_d = q0): its
     signals are q = y, v, and a (the accelerometer reads M^-1 (u_{k-1} + H x), the ideal
     loop closes (M + G) a = tau0 + H x)."""
     law = controller_law(spec, plant)
@@ -243,11 +252,12 @@ def _controller_blocks(spec: LoopSpec, plant: LinearPlant) -> tuple[
         S = np.linalg.inv(M + G)
         P = np.eye(n) - G @ S
         Lx, Lc = P @ Lx - G @ S @ H, P @ Lc
-    Nx, Nc = signals(law.B, law.A)
-    Nx, Nc = Nx + law.E @ Lx, Nc + law.E @ Lc
-    if extra:
-        Nx, Nc = np.vstack([Nx, Lx]), np.vstack([Nc, Lc])
-    return Lx, Lc, Nx, Nc, names
+    N0x, N0c = signals(law.B, law.A)
+    Ec = np.asarray(law.E, dtype=float)
+    if extra:  # u_prev, the accelerometer's memory, is the applied torque
+        N0x, N0c = np.vstack([N0x, np.zeros_like(Lx)]), np.vstack([N0c, np.zeros_like(Lc)])
+        Ec = np.vstack([Ec, np.eye(n)])
+    return Lx, Lc, N0x, N0c, Ec, names
 
 
 def closed_loop(spec: LoopSpec, plant: LinearPlant) -> tuple[np.ndarray, list[str]]:
