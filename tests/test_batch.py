@@ -65,7 +65,9 @@ def test_batch_equals_single_runs(two_link, accel):
     br = simulate_batch(plants, make(), REFS, T=T, duration=0.4, q0=Q0, seeds=SEEDS)
     assert len(br) == 4 and br.groups == [[0, 1, 3], [2]]
     for b, c in enumerate(make()):
-        single = simulate(plants[b], c, REFS[b], T=T, duration=0.4, q0=Q0, seed=SEEDS[b])
+        # the batch shares one plant step (the most any arm needs): the single run takes it
+        single = simulate(plants[b], c, REFS[b], T=T, duration=0.4, q0=Q0, seed=SEEDS[b],
+                          substeps=br[b].metadata["substeps"])
         assert single.success
         assert_same(single, br[b])
         assert br[b].metadata["seed"] == SEEDS[b] and br[b].metadata["batch"]["index"] == b
@@ -106,7 +108,8 @@ def test_divergence_is_per_arm(two_link):
     assert "diverged at t =" in br[1].message and br[1].diverged_at is not None
     assert len(br[1]) < len(br[0]) == 501
     for b, c in enumerate(make()):
-        single = simulate(plant, c, ref, T=T, duration=0.5, q0=Q0, seed=0)
+        single = simulate(plant, c, ref, T=T, duration=0.5, q0=Q0, seed=0,
+                          substeps=br[b].metadata["substeps"])
         assert_same(single, br[b])
 
 

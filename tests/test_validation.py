@@ -482,6 +482,12 @@ for _id, _param, _kw in [
     ("q-bound-zero", "q_bound", {"q_bound": 0.0}), ("v-bound-nan", "v_bound", {"v_bound": NAN}),
 ]:
     add(f"sim-{_id}", _param, lambda _k=_kw: sim(**_k), "simulate")
+add("convergence-what-type", "what", lambda: tddob.check_convergence(3), "check_convergence")
+add("convergence-factor-one", "factor",
+    lambda: tddob.check_convergence(tddob.Scenario(robot="two_link"), factor=1),
+    "check_convergence")
+add("convergence-result-without-scenario", "what",
+    lambda: tddob.check_convergence(sim(duration=0.01)), "check_convergence")
 add("sim-check-reference", "check_reference", lambda: sim(check_reference="explode"), "simulate")
 add("sim-reference-outside-limits", "reference",
     lambda: sim(reference=Step([4.0, 0.0]), check_reference="error"), "simulate",

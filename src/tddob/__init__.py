@@ -15,7 +15,7 @@ __version__ = "0.1.0"
 from tddob import metrics  # noqa: E402
 from tddob.controllers import CONTROLLERS, build  # noqa: E402
 from tddob.errors import TddobError  # noqa: E402
-from tddob.loop import simulate, simulate_batch  # noqa: E402
+from tddob.loop import check_convergence, simulate, simulate_batch  # noqa: E402
 from tddob.model import inertia  # noqa: E402
 from tddob.model.load import load_robot  # noqa: E402
 from tddob.model.robot import Payload, Robot  # noqa: E402
@@ -35,7 +35,7 @@ __all__ = [
     "__version__", "TddobError", "Robot", "Payload", "inertia", "metrics",
     "CONTROLLERS", "build", "Plant", "Friction", "Stribeck", "Sensors", "StepDisturbance",
     "SinusoidDisturbance", "Step", "Quintic", "Trapezoidal", "Sinusoid", "WaypointSpline",
-    "Result", "simulate", "simulate_batch", "Scenario", "load_robot",
+    "Result", "simulate", "simulate_batch", "check_convergence", "Scenario", "load_robot",
 ]
 
 #: the documented submodules that ``import tddob`` does not load: ``tddob.gains`` etc.

@@ -16,7 +16,8 @@ and the benchmark build their runs here, with **one set of defaults** (:data:`DE
 
 * T = 1 ms, duration 3 s, Kp = 80, Kd = 40 (the paper's), M̂ = ``constant_part``,
   no friction, no payload, no torque limit, exact sensors, an ideal interface (no
-  torque-rate limit, no drive gravity, no jitter, no missed cycles), Euler, one sub-step;
+  torque-rate limit, no drive gravity, no jitter, no missed cycles), Euler, the plant step
+  chosen for accuracy (``substeps = "auto"``, :mod:`tddob.loop.step`);
 * **the start and the goal**: where ``reference.q_start`` is not given, the start is the
   neutral configuration, and the middle of a joint's range where neutral lies outside
   it; where ``q_goal`` is not given, the goal is start + 0.5 rad, or start - 0.5 rad
@@ -456,7 +457,8 @@ class Scenario:
         noise: the sensors: None (exact) or ``{position, velocity, acceleration,
             counts_per_rev, velocity_from_position}``.
         reference: ``{kind: step | quintic | trapezoidal | sinusoid, q_start, q_goal, ...}``.
-        T, duration: [s]. substeps: int or ``"auto"`` (plant steps <= 0.1 ms).
+        T, duration: [s]. substeps: int or ``"auto"`` (the default: the step chosen for
+            accuracy from the closed loop's modes, :mod:`tddob.loop.step`).
         integrator: ``"euler"`` or ``"rk4"``. log_every: log every n-th instant.
         seed: the sensors' seed. q_bound, v_bound: the divergence bounds.
         check_reference: ``"error"`` | ``"warn"`` | ``"ignore"`` (out-of-limit references).
@@ -488,7 +490,7 @@ class Scenario:
     missed_cycles: float = 0.0
     controller_tau_limit: Any = None
     disturbance: Any = None
-    substeps: Any = 1
+    substeps: Any = "auto"
     integrator: str = "euler"
     q_bound: float = 1e3
     v_bound: float = 1e4
@@ -610,10 +612,7 @@ class Scenario:
                                **common, **self.params)
         plant = _plant(self, robot, true_robot)
         reference, q0, q_goal = _reference(self.reference, robot, self.check_reference)
-        substeps = self.substeps
-        if substeps == "auto":  # the plant integrated at <= 0.1 ms whatever T is
-            T = float(self.T)
-            substeps = max(1, math.ceil(T / 1e-4 - 1e-9)) if math.isfinite(T) and T > 0 else 1
+        substeps = self.substeps  # "auto" is resolved by simulate (tddob.loop.step)
         sim_kwargs = {"T": self.T, "duration": self.duration, "q0": q0, "v0": np.zeros(nv),
                       "substeps": substeps, "integrator": self.integrator,
                       "log_every": self.log_every, "seed": self.seed, "q_bound": self.q_bound,

@@ -94,7 +94,9 @@ def register(sub: Any) -> None:
     g = p.add_argument_group("simulation")
     g.add_argument("--T", type=float, default=D["T"], help="sampling time [s]")
     g.add_argument("--duration", type=float, default=D["duration"], help="[s]")
-    g.add_argument("--substeps", type=int, default=D["substeps"])
+    g.add_argument("--substeps", type=_substeps, default=D["substeps"],
+                   help="plant steps per period, or auto (the default: chosen for accuracy "
+                        "from the closed loop's modes; the Result says which)")
     g.add_argument("--integrator", choices=("euler", "rk4"), default=D["integrator"])
     g.add_argument("--loop", choices=("auto", "reference", "fused"), default=D["loop"],
                    help="the loop strategy: fused (a controller's LinearLaw), reference (the "
@@ -110,8 +112,21 @@ def register(sub: Any) -> None:
     g = p.add_argument_group("output")
     g.add_argument("--out", required=True, help="output folder (required)")
     g.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    g.add_argument("--check-convergence", action="store_true",
+                   help="run again with the plant step halved and say whether the run (its "
+                        "verdict, its error) is converged")
     g.add_argument("--json", action="store_true", help="print a JSON summary")
     p.set_defaults(func=run)
+
+
+def _substeps(text: str) -> Any:
+    if text == "auto":
+        return text
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1 or 'auto', got {text!r}") \
+            from None
 
 
 def _parse_params(items: list[str], defaults: dict[str, Any]) -> dict[str, Any]:
@@ -261,6 +276,11 @@ def run(args: argparse.Namespace) -> int:
     except ConfigError as e:
         raise flag_names(e) from e
     files, rows = save_run(result, args.out, plots=not args.no_plots)
+    conv = None
+    if args.check_convergence:
+        from tddob.loop import check_convergence
+
+        conv = check_convergence(result, progress=progress)
     robot = result.metadata.get("robot")
     summary = {"success": result.success, "message": result.message,
                "diverged_at": result.diverged_at, "robot": robot,
@@ -269,6 +289,8 @@ def run(args: argparse.Namespace) -> int:
                "duration": args.duration, "rows": len(result),
                "wall_time_s": result.metadata.get("wall_time_s"), "files": files,
                "metrics": rows, "verdict": result.verdict.to_dict(),
+               "step": result.metadata.get("step"),
+               "convergence": None if conv is None else conv.to_dict(),
                "scenario": scenario.to_dict()}
     if args.json:
         emit_json(summary)
@@ -276,6 +298,11 @@ def run(args: argparse.Namespace) -> int:
         print(f"{robot}: {result.message} ({len(result)} rows, "
               f"{result.metadata['wall_time_s']:.2f} s wall)")
         print(f"verdict: {result.verdict.text()}")
+        step = result.metadata.get("step") or {}
+        if step.get("note"):
+            print(f"plant step: {step['note']}")
+        if conv is not None:
+            print(f"convergence: {conv.text}")
         if result.metadata["plant"].get("tau_limit_source") == "off":
             print("torque limits: OFF (--tau-limit none): the applied torque is not bounded")
         print(metrics.to_markdown(rows), end="")

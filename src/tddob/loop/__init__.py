@@ -5,7 +5,9 @@
   saturation, delayed torque, ideal loop, Euler/RK4, logging, divergence, the Result);
 * :mod:`tddob.loop.reference`: the readable protocol loop, any controller (the oracle);
 * :mod:`tddob.loop.fused`: one arm, any controller with a LinearLaw, from its matrices;
-* :mod:`tddob.loop.batched`: B arms on (B, nv) arrays (:func:`simulate_batch`).
+* :mod:`tddob.loop.batched`: B arms on (B, nv) arrays (:func:`simulate_batch`);
+* :mod:`tddob.loop.step`: the default plant step, chosen for accuracy (``substeps="auto"``);
+* :mod:`tddob.loop.convergence`: :func:`check_convergence`, the same run at half the step.
 
 ``simulate(..., loop="auto" | "reference" | "fused")`` picks the single-arm strategy;
 ``metadata["loop"]`` records the one that ran; ``simulate_batch`` runs B arms at once.
@@ -13,6 +15,8 @@
 
 from tddob.loop.batched import BatchResult, simulate_batch
 from tddob.loop.config import LOOPS, LoopConfig
+from tddob.loop.convergence import Convergence, check_convergence
 from tddob.loop.single import simulate
 
-__all__ = ["simulate", "simulate_batch", "BatchResult", "LoopConfig", "LOOPS"]
+__all__ = ["simulate", "simulate_batch", "BatchResult", "LoopConfig", "LOOPS",
+           "check_convergence", "Convergence"]

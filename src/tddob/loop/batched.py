@@ -48,6 +48,7 @@ from tddob.errors import ConfigError, ShapeError, SimulationError
 from tddob.loop.config import (
     CHECK_REFERENCE,
     acceleration_mode,
+    auto_step,
     check_controller_T,
     check_protocol,
     configure,
@@ -211,7 +212,8 @@ def _aba_all(groups: list[_Group], threads: int, Q: np.ndarray, V: np.ndarray, U
 def simulate_batch(plants: Plant | Sequence[Plant], controllers: Any,
                    references: Reference | Sequence[Reference], *, T: float | None = None,
                    duration: float,
-                   q0: Any = None, v0: Any = None, B: int | None = None, substeps: int = 1,
+                   q0: Any = None, v0: Any = None, B: int | None = None,
+                   substeps: int | str = "auto",
                    integrator: str = "euler", log_every: int = 1, seeds: Any = None,
                    threads: int = 1, progress: bool = False, q_bound: float = 1e3,
                    v_bound: float = 1e4, check_reference: str = "error") -> BatchResult:
@@ -230,7 +232,8 @@ def simulate_batch(plants: Plant | Sequence[Plant], controllers: Any,
             reference at t = 0.
         B: the batch size, when nothing else gives it (everything shared, q0 (nv,)).
         substeps, integrator, log_every, progress, q_bound, v_bound, check_reference: as
-            for :func:`tddob.simulate`, shared by the arms.
+            for :func:`tddob.simulate`, shared by the arms (``"auto"``: the most any arm's
+            loop needs).
         seeds: None (fresh entropy per arm), an int (B per-arm seeds drawn from
             ``np.random.SeedSequence(seeds)``), or a sequence of B ints; each arm's seed is
             in its metadata, so ``simulate(..., seed=that)`` repeats the arm alone.
@@ -245,10 +248,12 @@ def simulate_batch(plants: Plant | Sequence[Plant], controllers: Any,
         does not follow the protocol.
     """
     s = _arms(plants, controllers, references, B, q0, v0)
-    s.cfg = configure(T, s.clist, duration=duration, nv=s.nv, batch=s.nB, substeps=substeps,
-                      integrator=integrator, log_every=log_every, q_bound=q_bound,
-                      v_bound=v_bound, progress=progress)
+    auto = isinstance(substeps, str)
+    s.cfg = configure(T, s.clist, duration=duration, nv=s.nv, batch=s.nB,
+                      substeps=1 if auto else substeps, integrator=integrator,
+                      log_every=log_every, q_bound=q_bound, v_bound=v_bound, progress=progress)
     _settle(s, q0, v0, seeds, threads, check_reference)
+    s.step = _batch_step(s, substeps)
     run = _Batch(s)
     cfg = s.cfg
     bar = progress_bar(cfg, f"simulate_batch {s.robot.name} x{s.nB}")
@@ -298,6 +303,29 @@ class _Setup:
     theta0: np.ndarray
     v_init: np.ndarray
     G: np.ndarray | None
+    step: dict[str, Any]
+
+
+def _batch_step(s: _Setup, substeps: Any) -> dict[str, Any]:
+    """Resolve ``substeps`` for the batch (``"auto"``: the most any arm's loop needs, each
+    distinct arm analysed once) into ``s.cfg``; the ``metadata["step"]`` dict."""
+    base = s.cfg
+    if not isinstance(substeps, str):
+        return auto_step(substeps, base, s.plist[0], s.clist[:1], s.rlist[0], [s.theta0[0]])[1]
+    best: tuple[Any, dict[str, Any]] | None = None
+    seen: set[str] = set()
+    for b in range(s.nB):
+        c = s.clist[b] if len(s.clist) == s.nB else s.clist[0]
+        key = repr((s.plist[b].describe(), spec_dict(c), s.theta0[b].tolist(), id(s.rlist[b])))
+        if key in seen:
+            continue
+        seen.add(key)
+        cfg, step = auto_step(substeps, base, s.plist[b], [c], s.rlist[b], [s.theta0[b]])
+        if best is None or cfg.substeps > best[0].substeps:
+            best = (cfg, step)
+    assert best is not None
+    s.cfg = best[0]
+    return {**best[1], "batch": "the most any arm of the batch needs"} if s.nB > 1 else best[1]
 
 
 def _arms(plants: Any, controllers: Any, references: Any, B: int | None, q0: Any,
@@ -618,7 +646,8 @@ class _Batch:
         out = []
         for b in range(s.nB):
             rb = int(self.rows[b])
-            run = {**cfg.metadata(), "seed": s.seeds[b], "q0": s.theta0[b].tolist(),
+            run = {**cfg.metadata(), "step": s.step, "seed": s.seeds[b],
+                   "q0": s.theta0[b].tolist(),
                    "v0": s.v_init[b].tolist(),
                    "batch": {"index": b, "size": s.nB, "threads": s.threads}}
             spec = specs[b] if s.per_arm_specs else _arm_spec(specs[0], b, s.nB)

@@ -19,7 +19,7 @@ from tddob.errors import ConfigError, ShapeError, SimulationError
 
 __all__ = ["LoopConfig", "configure", "INTEGRATORS", "CHECK_REFERENCE", "LOOPS",
            "check_controller_T", "controller_T", "check_protocol", "check_torque",
-           "ideal_gain", "acceleration_mode"]
+           "ideal_gain", "acceleration_mode", "auto_step"]
 
 INTEGRATORS = ("euler", "rk4")
 CHECK_REFERENCE = ("warn", "error", "ignore")
@@ -112,6 +112,28 @@ def configure(T: Any, controllers: list[Any], *, duration: Any, nv: int, batch: 
     return LoopConfig(T=T, duration=duration, n=n, substeps=substeps, integrator=integrator,
                       log_every=log_every, q_bound=q_bound, v_bound=v_bound,
                       progress=bool(progress))
+
+
+def auto_step(substeps: Any, cfg: LoopConfig, plant: Any, controllers: list[Any],
+              reference: Any, starts: list[np.ndarray]) -> tuple[LoopConfig, dict[str, Any]]:
+    """The config with its sub-steps resolved (``"auto"``: :mod:`tddob.loop.step`, from
+    the loops at the ``starts`` and at the reference's final sample) and the
+    ``metadata["step"]`` dict saying what was chosen and why."""
+    from dataclasses import replace
+
+    from tddob.loop.step import resolve_substeps
+
+    if not isinstance(substeps, str):
+        return cfg, {"substeps": cfg.substeps, "h": cfg.h, "integrator": cfg.integrator,
+                     "rule": "given", "note": f"h = T/{cfg.substeps} = {cfg.h:.3g} s, as given"}
+    from tddob.references import new_sample
+
+    end = new_sample(plant.robot.nv)
+    reference.sample(cfg.n * cfg.T, end)
+    budget = max(1, int(val.MAX_STEPS // max(cfg.n, 1)))
+    s, step = resolve_substeps(substeps, plant, controllers, cfg.T, cfg.integrator,
+                               [*starts[:1], end.q.copy()], max_substeps=budget)
+    return replace(cfg, substeps=int(s)), step
 
 
 def check_protocol(controller: Any, nv: int, robot_name: str) -> None:

@@ -12,6 +12,7 @@ from tddob.loop.config import (
     CHECK_REFERENCE,
     LOOPS,
     acceleration_mode,
+    auto_step,
     check_controller_T,
     check_protocol,
     configure,
@@ -29,7 +30,7 @@ __all__ = ["simulate"]
 
 
 def simulate(plant: Plant, controller: Any, reference: Reference, *, T: float | None = None,
-             duration: float, q0: Any = None, v0: Any = None, substeps: int = 1,
+             duration: float, q0: Any = None, v0: Any = None, substeps: int | str = "auto",
              integrator: str = "euler", log_every: int = 1, seed: int | None = None,
              progress: bool = False, q_bound: float = 1e3, v_bound: float = 1e4,
              check_reference: str = "error", loop: str = "auto") -> Result:
@@ -45,7 +46,10 @@ def simulate(plant: Plant, controller: Any, reference: Reference, *, T: float | 
         duration: simulated time [s]; N = floor(duration / T) periods (>= 1).
         q0, v0: (nv,) initial joint coordinates [rad] and velocities [rad/s]; default
             the reference at t = 0.
-        substeps: plant steps per sampling period (h = T / substeps).
+        substeps: plant steps per sampling period (h = T / substeps), or ``"auto"`` (the
+            default): the fewest at which the integrated closed loop's modes are within
+            1 % of the exact zero-order-hold loop's (:mod:`tddob.loop.step`); what was
+            chosen and why is ``metadata["step"]``.
         integrator: ``"euler"`` (semi-implicit) or ``"rk4"``.
         log_every: log every n-th sampling instant. Memory is the log: about
             13 nv x 8 bytes per logged row (N / log_every + 1 rows); a larger log_every
@@ -77,9 +81,10 @@ def simulate(plant: Plant, controller: Any, reference: Reference, *, T: float | 
     check_protocol(controller, nv, robot.name)
     acc_mode = acceleration_mode([controller])
     loop = val.choice("loop", loop, LOOPS)
-    cfg = configure(T, [controller], duration=duration, nv=nv, substeps=substeps,
-                    integrator=integrator, log_every=log_every, q_bound=q_bound,
-                    v_bound=v_bound, progress=progress)
+    auto = isinstance(substeps, str)
+    cfg = configure(T, [controller], duration=duration, nv=nv,
+                    substeps=1 if auto else substeps, integrator=integrator,
+                    log_every=log_every, q_bound=q_bound, v_bound=v_bound, progress=progress)
     seed = seed_of(seed)
     check_reference = val.choice("check_reference", check_reference, CHECK_REFERENCE)
     check_controller_T(controller, cfg.T)
@@ -94,6 +99,7 @@ def simulate(plant: Plant, controller: Any, reference: Reference, *, T: float | 
     reference.sample(0.0, ref0)
     theta0 = ref0.q.copy() if q0 is None else val.finite_array("q0", q0, (nv,))
     v_init = ref0.v.copy() if v0 is None else val.finite_array("v0", v0, (nv,))
+    cfg, step = auto_step(substeps, cfg, plant, [controller], reference, [theta0])
     G = ideal_gain(controller, nv) if acc_mode == "ideal" else None
     arm = Arm(plant, cfg, seed)
     rng = np.random.default_rng(seed)
@@ -107,7 +113,8 @@ def simulate(plant: Plant, controller: Any, reference: Reference, *, T: float | 
             logbook, out = run_reference(arm, plant, controller, reference, cfg, theta0,
                                          v_init, acc_mode, G, rng, robot.name)
         wall = clock() - wall
-        run = {**cfg.metadata(), "seed": seed, "q0": theta0.tolist(), "v0": v_init.tolist()}
+        run = {**cfg.metadata(), "step": step, "seed": seed, "q0": theta0.tolist(),
+               "v0": v_init.tolist()}
         instants = cfg.n + 1 if out["diverged_at"] is None else out["steps_done"]
         return finish(logbook.arrays(logbook.rows), logbook.rows, robot, plant, controller,
                       reference, acc_mode, out["diverged_at"], out["message"], wall,

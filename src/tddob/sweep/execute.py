@@ -116,8 +116,8 @@ def _simulate_group(built: Sequence[BuiltCase], *, batched: bool = True
     """(Result or the exception raised, wall seconds) of cases that share one robot.
 
     With ``batched``, cases that share what :func:`tddob.loop.batched.simulate_batch` needs
-    shared (T, duration, substeps, integrator, bounds, the controller's acceleration
-    input) are stepped together (equal to one-by-one :func:`tddob.simulate` to ~1e-15;
+    shared (T, duration, the plant step each takes, integrator, bounds, the controller's
+    acceleration input) are stepped together (equal to one-by-one :func:`tddob.simulate` to ~1e-15;
     each case's wall time is the batch's divided by its size). A batch that raises is
     run again case by case, so one bad case stays one error row. The others, and every
     case without ``batched``, run one by one.
@@ -137,7 +137,17 @@ def _simulate_group(built: Sequence[BuiltCase], *, batched: bool = True
             k = b.sim_kwargs
             if k.get("loop", "auto") != "auto":
                 continue  # a case that asks for a strategy runs alone, on that strategy
-            key = (k["T"], k["duration"], k["substeps"], k["integrator"], k["q_bound"],
+            step = k["substeps"]
+            if step == "auto":  # a batch shares one step: group by the step each case takes
+                from tddob.loop.step import auto_substeps
+
+                try:
+                    step = auto_substeps(b.plant, b.controller, b.reference, T=k["T"],
+                                         duration=k["duration"], integrator=k["integrator"],
+                                         q0=k.get("q0"))
+                except Exception:
+                    continue  # one by one below: the case gets its own error row
+            key = (k["T"], k["duration"], step, k["integrator"], k["q_bound"],
                    k["v_bound"], k["log_every"], k["check_reference"],
                    getattr(b.controller, "acceleration", None))
             groups.setdefault(key, []).append(i)
