@@ -21,6 +21,7 @@ from tddob.model.load import load_robot  # noqa: E402
 from tddob.model.robot import Payload, Robot  # noqa: E402
 from tddob.plant import (  # noqa: E402
     Friction,
+    Interface,
     Plant,
     Sensors,
     SinusoidDisturbance,
@@ -33,9 +34,10 @@ from tddob.scenario import Scenario  # noqa: E402
 
 __all__ = [
     "__version__", "TddobError", "Robot", "Payload", "inertia", "metrics",
-    "CONTROLLERS", "build", "Plant", "Friction", "Stribeck", "Sensors", "StepDisturbance",
-    "SinusoidDisturbance", "Step", "Quintic", "Trapezoidal", "Sinusoid", "WaypointSpline",
-    "Result", "simulate", "simulate_batch", "check_convergence", "Scenario", "load_robot",
+    "CONTROLLERS", "build", "Plant", "Interface", "Friction", "Stribeck", "Sensors",
+    "StepDisturbance", "SinusoidDisturbance", "Step", "Quintic", "Trapezoidal", "Sinusoid",
+    "WaypointSpline", "Result", "simulate", "simulate_batch", "check_convergence", "Scenario",
+    "load_robot",
 ]
 
 #: the documented submodules that ``import tddob`` does not load: ``tddob.gains`` etc.

@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from tddob import _validate as val
-from tddob.paper import noise_study, report, runs, section6
+from tddob.paper import interface, noise_study, report, runs, section6
 
 __all__ = ["ReproduceResult", "reproduce", "claims_at", "recommend", "DEFAULT_OTHER_T"]
 
@@ -430,5 +430,7 @@ def reproduce(out: str | Path = "out/paper", *, T: float = 1e-3,
                                  metrics20=m20, verdicts_by_T=verdicts, analysis_rows=rows,
                                  tde=tde, recommendation=rec, wall_time=wall,
                                  extras={**extra, "large": large})
+    files.update(interface.write(out, T, substeps=substeps, progress=progress,
+                                 report=files["REPORT.md"]))
     return ReproduceResult(T=T, claims=claims, verdicts_by_T=verdicts, results=results,
                            files=files, recommendation=rec, wall_time=wall)
