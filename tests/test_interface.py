@@ -277,3 +277,34 @@ def test_analysis_held_torque_and_delay(two_link: Robot) -> None:
     none = LoopSpec("stddob", MHAT, T, Kp=80.0, Kd=40.0, params={"anti_windup": "none"})
     assert interface_growth(none, plant)["nominal"] == pytest.approx(g["nominal"], abs=1e-9)
     assert missed_cycle_growth(none, plant, 5) > 2.0 > missed_cycle_growth(std, plant, 5)
+
+
+def test_analyze_cli_interface(capsys: pytest.CaptureFixture[str]) -> None:
+    import json
+
+    from tddob.cli import main
+
+    argv = ["analyze", "two_link", "--controller", "stddob", "--T", "0.001", "--q", "1.355",
+            "0.7854", "--gravity", "linearised", "--interface", "--json"]
+    assert main(argv + ["--param", "anti_windup=none"]) == 0
+    none = json.loads(capsys.readouterr().out)["interface"][0]
+    assert main(argv) == 0
+    applied = json.loads(capsys.readouterr().out)["interface"][0]
+    assert none["nominal"] == pytest.approx(applied["nominal"], abs=1e-9)
+    assert none["missed_every"]["5"] > 2.0 > applied["missed_every"]["5"]
+
+
+def test_panda_rate_limit_and_drive_gravity_fused_equals_reference() -> None:
+    # one large arm: libfranka's 1000 N m/s and a drive adding gravity, as on a real Panda
+    panda = Robot.from_name("panda")
+    plant = Plant(panda, interface=Interface(tau_rate_limit=1000.0, drive_gravity=True,
+                                             missed_cycles=0.02))
+    q0 = panda.coordinates(panda.neutral())
+    ref = Quintic(q0, q0 + 0.2, 0.1)
+    make = lambda: build("stddob", nv=panda.nv, Mhat=np.diag(np.full(panda.nv, 0.5)),  # noqa
+                         T=T, Kp=100.0, Kd=20.0)
+    kw = dict(duration=0.06, q0=q0, seed=1, substeps=1, check_reference="ignore")
+    slow = simulate(plant, make(), ref, loop="reference", **kw)
+    assert_same(simulate(plant, make(), ref, loop="fused", **kw), slow)
+    assert slow.metadata["interface"]["rate_limited_instants"] > 0
+    assert np.all(np.abs(np.diff(slow.tau_applied, axis=0)) <= 1000.0 * T * (1 + 1e-12))

@@ -71,6 +71,9 @@ def register(sub: Any) -> None:
     p.add_argument("--freq", action="store_true",
                    help="closed-loop frequency responses and stability margins (JSON keys "
                         "'frequency' / 'paper_frequency'; Bode plots into --out)")
+    p.add_argument("--interface", action="store_true",
+                   help="the real interface linearised: growth with a one-period delay "
+                        "(jitter's worst case) and missing every m-th command (torque held)")
     p.add_argument("--out", default=None, help="output folder (maps, analysis.json)")
     p.add_argument("--json", action="store_true", help="machine-readable output")
     p.set_defaults(func=run)
@@ -87,7 +90,10 @@ def _param_names() -> tuple[str, ...]:
 
 
 def _params(items: list[str]) -> dict[str, Any]:
-    names = _param_names()
+    from tddob.controllers import CONTROLLERS
+
+    own = {k for info in CONTROLLERS.values() for k in info.params} - {"feedforward"}
+    names = tuple(dict.fromkeys((*_param_names(), *sorted(own))))
     out: dict[str, Any] = {}
     for item in items:
         if "=" not in item:
@@ -243,6 +249,10 @@ def run(args: argparse.Namespace) -> int:
         joint_names = list(robot.joint_names)
     if name in ("ct", "stddob_exact"):
         Mhat = None
+    fields_ = set(_param_names())
+    extra = {k: params.pop(k) for k in list(params) if k not in fields_}
+    if extra:  # a law's own parameters (stddob's anti_windup): LoopSpec.params
+        params["params"] = extra
     results, specs = [], []
     for T in Ts:
         spec = LoopSpec(name, Mhat, T, Kp=_vec(args.Kp), Kd=_vec(args.Kd),
@@ -256,6 +266,14 @@ def run(args: argparse.Namespace) -> int:
                   f"{L.growth:.4g} 1/s, freq = {L.freq:.3g} Hz, "
                   f"{'stable' if L.stable else 'UNSTABLE'}")
     report["loops"] = results
+    if args.interface:
+        from tddob.analysis import interface_growth
+
+        report["interface"] = [interface_growth(spec_, plant_) for spec_, plant_ in specs]
+        for g in report["interface"] if not args.json else []:
+            missed = ", ".join(f"every {m}: {v:+.4g}" for m, v in g["missed_every"].items())
+            print(f"  T = {g['T']:g} s interface: growth {g['nominal']:+.4g} 1/s; one-period "
+                  f"delay {g['one_period_delay']:+.4g} 1/s; missed commands ({missed}) 1/s")
     if args.freq:
         from tddob.analysis.disk import disk_margins, format_disk
         from tddob.analysis.frequency import format_margins, frequency_section
