@@ -187,6 +187,7 @@ def test_cli_flags(tmp_path: Any, capsys: pytest.CaptureFixture[str]) -> None:
     out = json.loads(capsys.readouterr().out)
     assert code == 0 and "torque-rate limit acted at" in out["message"]
     assert out["scenario"]["drive_gravity"] is True and out["scenario"]["jitter"] == 2e-4
+    assert out["interface"]["rate_limited_instants"] > 0 and out["interface"]["instants"] == 101
     code = main(["simulate", "two_link", "--missed-cycles", "1.5", "--duration", "0.01",
                  "--out", str(tmp_path / "bad")])
     err = capsys.readouterr().err.strip()

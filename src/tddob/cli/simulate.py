@@ -289,6 +289,7 @@ def run(args: argparse.Namespace) -> int:
                "duration": args.duration, "rows": len(result),
                "wall_time_s": result.metadata.get("wall_time_s"), "files": files,
                "metrics": rows, "verdict": result.verdict.to_dict(),
+               "interface": result.metadata.get("interface"),
                "step": result.metadata.get("step"),
                "convergence": None if conv is None else conv.to_dict(),
                "scenario": scenario.to_dict()}
