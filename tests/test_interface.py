@@ -309,3 +309,49 @@ def test_panda_rate_limit_and_drive_gravity_fused_equals_reference() -> None:
     assert_same(simulate(plant, make(), ref, loop="fused", **kw), slow)
     assert slow.metadata["interface"]["rate_limited_instants"] > 0
     assert np.all(np.abs(np.diff(slow.tau_applied, axis=0)) <= 1000.0 * T * (1 + 1e-12))
+
+
+def test_jitter_matches_an_independent_piecewise_integration(two_link: Robot) -> None:
+    # the loop's two segments per period against scipy's solve_ivp over the same piecewise
+    # constant torque (tau_applied_{k-1} until t_k + delta_k, then tau_applied_k)
+    import pinocchio as pin
+    from scipy.integrate import solve_ivp
+
+    plant = Plant(two_link, interface=Interface(jitter=0.8 * T))
+    r = simulate(plant, build("pd", nv=2, Mhat=MHAT, T=T, Kp=100.0, Kd=20.0),
+                 Quintic(Q0, QF, 0.2), duration=0.02, q0=Q0, seed=5, substeps=8,
+                 integrator="rk4", check_reference="ignore")
+    late, _ = interface_schedule(plant, 20, T, 5)
+    assert late is not None
+    model, data = two_link.model, two_link.model.createData()
+
+    def f(_t: float, y: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        return np.concatenate((y[2:], pin.aba(model, data, y[:2], y[2:], tau)))
+
+    y = np.concatenate((Q0, np.zeros(2)))
+    prev = np.zeros(2)
+    for k in range(20):
+        t = k * T
+        for a, b, tau in ((t, t + late[k], prev), (t + late[k], t + T, r.tau_applied[k])):
+            if b > a:
+                y = solve_ivp(f, (a, b), y, args=(tau,), rtol=1e-11, atol=1e-13).y[:, -1]
+        prev = r.tau_applied[k]
+    np.testing.assert_allclose(y[:2], r.theta[20], atol=1e-9)
+    np.testing.assert_allclose(y[2:], r.v[20], atol=1e-7)
+
+
+def test_a_batch_of_arms_with_different_interfaces_equals_each_alone(two_link: Robot) -> None:
+    plants = [Plant(two_link, friction=FRICTION, interface=Interface(jitter=5e-4)),
+              Plant(two_link, friction=FRICTION),
+              Plant(two_link, friction=FRICTION,
+                    interface=Interface(tau_rate_limit=900.0, drive_gravity=True))]
+    ref = Quintic(Q0, QF, 0.2)
+
+    def make() -> Any:
+        return build("stddob", nv=2, Mhat=MHAT, T=T, Kp=100.0, Kd=20.0)
+
+    kw = dict(duration=0.1, q0=Q0, check_reference="ignore", substeps=2)
+    batch = simulate_batch(plants, [make() for _ in plants], ref, T=T, seeds=[1, 2, 3], **kw)
+    for b, plant in enumerate(plants):
+        alone = simulate(plant, make(), ref, seed=b + 1, loop="reference", **kw)
+        assert_same(batch[b], alone)
