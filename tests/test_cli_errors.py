@@ -37,7 +37,7 @@ def subcommands() -> list[str]:
 #: the required arguments of each subcommand, so that the unknown flag is what is wrong
 REQUIRED = {"simulate": ["two_link", "--out", "{tmp}/o"], "viz": ["two_link", "--out",
                                                                  "{tmp}/o.html"],
-            "inspect": ["two_link"],
+            "inspect": ["two_link"], "export": ["two_link", "--out", "{tmp}/x"],
             "edit-urdf": ["two_link", "--scale", "2", "--out", "{tmp}/e.urdf"]}
 
 
@@ -110,6 +110,15 @@ CASES: list[Case] = [
     c("sim-mhat-scale-text", "--mhat-scale", *SIM, "--mhat-scale", "big"),
     c("sim-out-is-a-file", "{tmp}/afile", "simulate", "two_link", "--out", "{tmp}/afile/sub",
       "--duration", "0.01", "--no-plots"),
+    # export
+    c("export-oracle", "'ct' is an oracle that needs M(q)", "export", "two_link",
+      "--controller", "ct", "--out", "{tmp}/x"),
+    c("export-bad-name", "--name: expected a C identifier", "export", "two_link", "--name",
+      "9lives", "--out", "{tmp}/x"),
+    c("export-golden-steps-zero", "--golden-steps", "export", "two_link", "--golden-steps",
+      "0", "--out", "{tmp}/x"),
+    c("export-scenario-and-robot", "--scenario: the scenario file describes the whole run",
+      "export", "two_link", "--scenario", "{tmp}/run.json", "--out", "{tmp}/x"),
     # inspect, viz
     c("inspect-unknown-robot", "closest first): two_link", "inspect", "two_lnk"),
     c("inspect-samples-zero", "--samples", "inspect", "two_link", "--samples", "0"),

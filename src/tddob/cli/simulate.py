@@ -19,14 +19,35 @@ REFERENCES = ("step", "quintic", "trapezoidal", "sinusoid")
 
 
 def register(sub: Any) -> None:
-    from tddob.cli import HelpFormatter, add_robot_arguments
-    from tddob.scenario import DEFAULTS as D
-    from tddob.scenario import REFERENCE_KINDS as R
+    from tddob.cli import HelpFormatter
 
     p = sub.add_parser(
         "simulate", help="run one closed-loop simulation (result.npz, metrics, plots)",
         description=(__doc__ or "").splitlines()[0], formatter_class=HelpFormatter)
-    add_robot_arguments(p)
+    add_scenario_arguments(p)
+    g = p.add_argument_group("output")
+    g.add_argument("--out", required=True, help="output folder (required)")
+    g.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    g.add_argument("--check-convergence", action="store_true",
+                   help="run again with the plant step halved and say whether the run (its "
+                        "verdict, its error) is converged")
+    g.add_argument("--json", action="store_true", help="print a JSON summary")
+    p.set_defaults(func=run)
+
+
+def add_scenario_arguments(p: Any, *, robot_optional: bool = False) -> list[str]:
+    """The flags that describe one run (robot, controller, reference, plant, simulation),
+    shared by ``simulate`` and ``export``; returns their ``dest`` names. ``robot_optional``:
+    the robot positional may be left out (``export --scenario FILE``)."""
+    from tddob.cli import add_robot_arguments
+    from tddob.scenario import DEFAULTS as D
+    from tddob.scenario import REFERENCE_KINDS as R
+
+    before = {a.dest for a in p._actions}
+    if robot_optional:
+        p.add_argument("robot", nargs="?", default=None,
+                       help="a catalog name (tddob robots) or a URDF file path")
+    add_robot_arguments(p, positional=not robot_optional)
     g = p.add_argument_group("controller")
     g.add_argument("--controller", default=D["controller"],
                    help="registry name (tddob controllers), or name:key=value,... "
@@ -109,14 +130,7 @@ def register(sub: Any) -> None:
                         "(error), or run it anyway (warn, ignore)")
     g.add_argument("--progress", choices=("auto", "on", "off"), default="auto",
                    help="tqdm bar (auto: on for runs of more than 200000 steps)")
-    g = p.add_argument_group("output")
-    g.add_argument("--out", required=True, help="output folder (required)")
-    g.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
-    g.add_argument("--check-convergence", action="store_true",
-                   help="run again with the plant step halved and say whether the run (its "
-                        "verdict, its error) is converged")
-    g.add_argument("--json", action="store_true", help="print a JSON summary")
-    p.set_defaults(func=run)
+    return [a.dest for a in p._actions if a.dest not in before]
 
 
 def _substeps(text: str) -> Any:

@@ -1,0 +1,62 @@
+"""The exported C against the Python law, both closing the same loop.
+
+:func:`compare_sil` runs a scenario twice on the reference loop: with the Python controller
+of the exported law (:func:`tddob.export.law.exported_law`, the saturation it will see
+included) and with the compiled ``NAME.c`` (:func:`tddob.export.sil.compile_law`), and
+gives the largest differences of the trajectories and torques.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["compare_sil"]
+
+
+def compare_sil(scenario: Any, folder: str | Path, name: str = "tddob_law", *,
+                steps: int | None = None, compiled: Any = None) -> dict[str, Any]:
+    """Max |difference| of q, v, tau_applied and d_hat between the Python law and the C law.
+
+    Args:
+        scenario: what :func:`tddob.export.export_law` exported (a Scenario, dict or file).
+        folder, name: the export.
+        steps: sampling instants to run (default: the scenario's duration).
+        compiled: a :class:`~tddob.export.sil.CompiledController` to reuse.
+
+    Returns:
+        ``{"rows", "max_abs_q" [rad], "max_abs_v" [rad/s], "max_abs_tau" [N m],
+        "max_abs_d_hat" [N m], "saturated_rows", "compile_s", "python_s", "c_s"}``.
+    """
+    from tddob.export import scenario_of
+    from tddob.export.law import exported_law
+    from tddob.export.sil import compile_law
+    from tddob.loop import simulate
+
+    s = scenario_of(scenario)
+    b = s.build()
+    ex = exported_law(b.controller, joint_names=b.robot.joint_names,
+                      plant_tau_limit=b.plant.tau_limit, robot=b.robot.name)
+    c = compiled if compiled is not None else compile_law(folder, name, spec=b.controller.spec)
+    kw = {**b.sim_kwargs, "loop": "reference", "log_every": 1}
+    if steps is not None:
+        kw["duration"] = min(float(kw["duration"]), steps * float(kw["T"]))
+    rp = simulate(b.plant, ex.controller, b.reference, **kw)
+    rc = simulate(b.plant, c, b.reference, **kw)
+    n = min(len(rp), len(rc))
+
+    def diff(a: Any, b_: Any) -> float:
+        if a is None or b_ is None:
+            return 0.0 if a is None and b_ is None else float("nan")
+        return float(np.max(np.abs(np.asarray(a)[:n] - np.asarray(b_)[:n]))) if n else 0.0
+
+    lim = ex.law.tau_limit
+    sat = 0 if lim is None else int(np.sum(np.any(np.abs(rp.tau_applied[:n]) >= lim, axis=1)))
+    return {"rows": n, "rows_python": len(rp), "rows_c": len(rc),
+            "max_abs_q": diff(rp.q, rc.q), "max_abs_v": diff(rp.v, rc.v),
+            "max_abs_tau": diff(rp.tau_applied, rc.tau_applied),
+            "max_abs_d_hat": diff(getattr(rp, "d_hat", None), getattr(rc, "d_hat", None)),
+            "saturated_rows": sat, "compile_s": c.compile_s,
+            "python_s": rp.metadata.get("wall_time_s"), "c_s": rc.metadata.get("wall_time_s")}

@@ -1,0 +1,140 @@
+"""What is exported: one controller's :class:`~tddob.controllers.linear.LinearLaw`, with the
+saturation it will really see, and the plain parameters that describe it.
+
+A law is exportable when its controller holds one arm's ``LinearLaw`` (``controller.law``)
+and reads only what a real controller measures: the oracles (``ct``, ``stddob_exact``) need
+M(q) at run time and the TD DOB's ``accel="ideal"`` is an algebraic loop closed with the
+plant's own dynamics; each is refused in one line.
+
+The saturation of the exported law is the tighter of the controller's own bound and the
+plant's torque limit (the URDF's effort limits unless the scenario turns them off): the
+drive clips the command to its limit, and the law's delayed-torque state must hold what
+was applied, so the exported step saturates to that limit itself
+(clip(clip(y, L_c), L_p) = clip(y, min(L_c, L_p)) exactly, so a tddob run of the Python
+controller and of the exported law apply the same torques).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import keyword
+import re
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from tddob.controllers.linear import LinearController, LinearLaw
+from tddob.errors import ConfigError
+
+__all__ = ["ExportedLaw", "exported_law", "check_name", "C_KEYWORDS", "IDEAL_REFUSAL"]
+
+#: C99's keywords (an exported name must not be one)
+C_KEYWORDS = frozenset(
+    "auto break case char const continue default do double else enum extern float for goto "
+    "if inline int long register restrict return short signed sizeof static struct switch "
+    "typedef union unsigned void volatile while _Bool _Complex _Imaginary".split())
+IDEAL_REFUSAL = ("controller: '{name}' with accel='ideal' is an idealisation (the acceleration "
+                 "tau(t) itself produces, closed with the plant's own dynamics) and cannot be "
+                 "exported; use accel=sensor or accel=estimated")
+_IDENT = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
+
+
+def check_name(name: Any) -> str:
+    """``name``: a C identifier (letters, digits, '_'; not starting with a digit; not a C or
+    Python keyword), at most 40 characters, the prefix of every exported symbol."""
+    if (not isinstance(name, str) or not _IDENT.match(name) or name in C_KEYWORDS
+            or keyword.iskeyword(name) or len(name) > 40):
+        raise ConfigError(f"name: expected a C identifier of at most 40 characters (letters, "
+                          f"digits, '_', not starting with a digit, not a keyword), got {name!r}")
+    return name
+
+
+@dataclass(frozen=True, eq=False)
+class ExportedLaw:
+    """One law ready to be written out.
+
+    Attributes:
+        law: the LinearLaw, its ``tau_limit`` the effective saturation (None: none).
+        controller: a Python controller of exactly this law (the golden run steps it).
+        name: the controller's registry name (``"stddob"``).
+        label: the controller in the one spelling (``"stddob:K=2,D=10"``).
+        joint_names: (nv) from the URDF, nv order.
+        params: the spec's parameters (``spec.to_dict()``), ``tau_limit`` replaced by the
+            effective one; ``controller_tau_limit`` / ``plant_tau_limit`` say where it came from.
+        robot: the robot's name; scenario: the scenario's dict (or None).
+    """
+
+    law: LinearLaw
+    controller: Any
+    name: str
+    label: str
+    joint_names: tuple[str, ...]
+    params: dict[str, Any]
+    robot: str
+    scenario: dict[str, Any] | None
+
+    @property
+    def nv(self) -> int:
+        return self.law.nv
+
+    @property
+    def uses_acceleration(self) -> bool:
+        return self.law.acceleration == "sensor"
+
+
+def _limit(x: Any, nv: int) -> np.ndarray:
+    return np.full(nv, np.inf) if x is None else np.asarray(x, dtype=float) * np.ones(nv)
+
+
+def exported_law(controller: Any, *, joint_names: list[str] | tuple[str, ...],
+                 plant_tau_limit: Any = None, robot: str = "", label: str | None = None,
+                 scenario: dict[str, Any] | None = None) -> ExportedLaw:
+    """The exportable form of ``controller`` (see the module docstring).
+
+    Args:
+        controller: a built controller (``tddob.build(...)``, ``Scenario.build().controller``).
+        joint_names: the arm's joints, nv order.
+        plant_tau_limit: the plant's |tau| limit (nv,) [N m] (inf = none) or None.
+        robot, label, scenario: recorded in the outputs.
+
+    Raises:
+        ConfigError: an oracle, the idealised acceleration, a law per arm, or joint names
+            that do not match nv.
+    """
+    from tddob.controllers import CONTROLLERS
+
+    name = str(getattr(controller, "name", type(controller).__name__))
+    info = CONTROLLERS.get(name)
+    if info is not None and info.needs_robot:
+        raise ConfigError(f"controller: {name!r} is an oracle that needs M(q) at run time; "
+                          "only laws with a constant M̂ (pd, tddob, stddob, dob or a "
+                          "registered LinearLaw) can be exported")
+    law = getattr(controller, "law", None)
+    if not isinstance(law, LinearLaw):
+        raise ConfigError(f"controller: {name!r} has no LinearLaw (controller.law) to export; "
+                          "only laws with a constant M̂ (pd, tddob, stddob, dob or a "
+                          "registered LinearLaw) can be exported")
+    if law.batch is not None:
+        raise ConfigError(f"controller: expected one arm's law, got M̂ per arm (B = {law.batch})")
+    if law.acceleration == "ideal":
+        raise ConfigError(IDEAL_REFUSAL.format(name=name))
+    nv = law.nv
+    names = tuple(str(j) for j in joint_names)
+    if len(names) != nv:
+        raise ConfigError(f"joint_names: expected {nv} names, got {len(names)}")
+    own = _limit(law.tau_limit, nv)
+    plant = _limit(plant_tau_limit, nv)
+    eff = np.minimum(own, plant)
+    tau_limit = None if np.all(np.isinf(eff)) else eff
+    if tau_limit is not None:
+        tau_limit.setflags(write=False)
+    law = dataclasses.replace(law, tau_limit=tau_limit)
+    ctrl = LinearController(getattr(controller, "spec", None), law)
+    ctrl.name = name
+    spec = getattr(controller, "spec", None)
+    params: dict[str, Any] = dict(spec.to_dict()) if spec is not None and hasattr(
+        spec, "to_dict") else {}
+    params.update(tau_limit=eff.tolist(), controller_tau_limit=own.tolist(),
+                  plant_tau_limit=plant.tolist())
+    return ExportedLaw(law, ctrl, name, label or name, names, params, robot, scenario)
