@@ -30,7 +30,7 @@ from tddob.export import (
     run_golden,
 )
 from tddob.export.c_code import c_number
-from tddob.export.compare import compare_sil
+from tddob.export.compare import compare_sil, loop_kwargs
 from tddob.loop import simulate
 from tddob.scenario import Scenario
 
@@ -84,12 +84,27 @@ def test_every_builtin_law_runs_as_c_in_the_loop(law: str, tmp_path: Path, cc: s
     assert sil["max_abs_v"] <= 1e-9 and sil["max_abs_tau"] <= 1e-8, sil
     # the exported saturation (min of the controller's and the plant's limits) changes
     # nothing: the registry's controller under the plant's clip runs the same loop
-    plain = Scenario.from_dict({**scenario, "loop": "reference"}).run()
-    c = compile_law(tmp_path)
     b = Scenario.from_dict(scenario).build()
-    res_c = simulate(b.plant, c, b.reference, **{**b.sim_kwargs, "loop": "reference"})
+    kw = loop_kwargs(b)
+    plain = simulate(b.plant, b.controller, b.reference, **kw)
+    res_c = simulate(b.plant, compile_law(tmp_path), b.reference, **kw)
     assert res_c.metadata["loop"] == "reference"
     assert np.max(np.abs(res_c.q - plain.q)) <= 1e-12
+
+
+def test_the_real_interface_rate_limit_missed_cycles_jitter_drive_gravity(
+        tmp_path: Path, cc: str) -> None:
+    """Where the drive applies other than the command (H6's plant.Interface), the golden
+    vectors hold both and the replay commits what was applied; in the loop the compiled
+    law commits the loop's applied torque, as the Python law does."""
+    scenario = _scenario("stddob:K=2,D=10", tau_rate_limit=20000.0, missed_cycles=0.05,
+                         jitter=2e-4, drive_gravity=True)
+    m = export_law(scenario, tmp_path, golden_steps=300)
+    assert m["golden"]["drive_rows"] > 10  # the rate limit and the missed cycles acted
+    golden = run_golden(tmp_path)
+    assert golden["passed"], golden
+    sil = compare_sil(scenario, tmp_path)
+    assert sil["max_abs_q"] <= 1e-12 and sil["max_abs_tau"] <= 1e-8, sil
 
 
 def test_step_is_command_then_commit_of_its_own_torque(tmp_path: Path, cc: str) -> None:

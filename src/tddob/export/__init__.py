@@ -82,12 +82,14 @@ def render_export(ex: ExportedLaw, golden: Any, name: str) -> dict[str, str]:
         "q0": golden.q0.tolist(), "v0": golden.v0.tolist(),
         "uses_acceleration": ex.uses_acceleration, "has_estimate": law.has_estimate,
         "saturated_rows": golden.saturated_rows(lim, ex.nv),
+        "drive_rows": golden.drive_rows(ex.nv),
         "run_message": golden.message, "run_success": golden.success,
         "check": f"{name}_golden_test.c: init(q0, v0), then per row command(q_d, v_d, a_d, "
-                 "q, v, a), tau and d_hat within 1e-9 of max(1, |value|), then commit(the "
-                 "row's tau)",
+                 "q, v, a), tau and d_hat within 1e-9 of max(1, |value|), then "
+                 "commit(tau_applied)",
         "note": "q, v, a are the measured signals the law read (a = 0 when it reads none); "
-                "tau is the command after the law's saturation, which is the torque applied",
+                "tau is the command after the law's saturation, tau_applied the torque the "
+                "drive applied (drive_rows: the instants where they differ)",
     }
     files = {f"{name}.h": h, f"{name}.c": c, f"{name}.yaml": yaml,
              f"{name}_golden.csv": csv,
@@ -103,7 +105,8 @@ def render_export(ex: ExportedLaw, golden: Any, name: str) -> dict[str, str]:
         "tau_limit": None if lim is None else [float(x) if x < float("inf") else None
                                                for x in lim],
         "params": ex.params, "scenario": ex.scenario,
-        "golden": {k: meta_golden[k] for k in ("rows", "saturated_rows", "run_message")},
+        "golden": {k: meta_golden[k] for k in ("rows", "saturated_rows", "drive_rows",
+                                                 "run_message")},
         "files": {p: hashlib.sha256(t.encode("utf-8")).hexdigest() for p, t in files.items()},
     }
     from tddob.io import json_ready
@@ -176,7 +179,7 @@ def export_law(scenario: Any, out: str | Path, *, name: str = DEFAULT_NAME,
                       scenario=s.to_dict())
     from tddob.export.golden import record
 
-    golden = record(ex, b.plant, b.reference, b.sim_kwargs, steps)
+    golden = record(ex, b, steps)
     files = render_export(ex, golden, name)
     written = _write(Path(out), files, force)
     manifest = json.loads(files[f"{name}_export.json"])

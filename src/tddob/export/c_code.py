@@ -301,7 +301,7 @@ def render_golden_test(name: str, *, generator: str) -> str:
  * Build: cc -std=c99 -O2 {name}_golden_test.c {name}.c -o {name}_golden_test
  * Run:   ./{name}_golden_test {name}_golden.csv [TOL]
  * Replays the run: init(q0, v0), then per row command(q_d, v_d, a_d, q, v, a), compared
- * with the row's tau and d_hat, and commit(the row's tau, the torque the run applied), so
+ * with the row's tau and d_hat, and commit(the row's tau_applied: what the drive applied), so
  * that every row checks one sampling instant. Prints the largest differences relative
  * to max(1, |value|); exit 0 when within TOL.
  */
@@ -312,8 +312,8 @@ def render_golden_test(name: str, *, generator: str) -> str:
 #include "{name}.h"
 
 #define NV {N}_NV
-/* columns: k, t, q0, v0, q_d, v_d, a_d, q, v, a, tau, d_hat (NV each from q0 on) */
-#define NCOL (2 + 10 * NV)
+/* columns: k, t, q0, v0, q_d, v_d, a_d, q, v, a, tau, tau_applied, d_hat (NV each) */
+#define NCOL (2 + 11 * NV)
 
 static int read_row(FILE *f, double *row)
 {{
@@ -346,11 +346,11 @@ int main(int argc, char **argv)
     }}
     while ((r = read_row(f, row)) == 1) {{
         const double *q0 = row + 2, *v0 = q0 + NV, *u = v0 + NV;
-        const double *tg = u + 6 * NV, *dg = tg + NV;
+        const double *tg = u + 6 * NV, *ta = tg + NV, *dg = ta + NV;
         if (rows == 0) {name}_init(&s, q0, v0);
         {name}_command(&s, u, u + NV, u + 2 * NV, u + 3 * NV, u + 4 * NV, u + 5 * NV, tau);
         {name}_estimate(&s, dh);
-        {name}_commit(&s, tg);  /* replay: the torque the run applied */
+        {name}_commit(&s, ta);  /* replay: the torque the run applied */
         for (j = 0; j < NV; ++j) {{
             double e = fabs(tau[j] - tg[j]) / (fabs(tg[j]) > 1.0 ? fabs(tg[j]) : 1.0);
             double g = fabs(dh[j] - dg[j]) / (fabs(dg[j]) > 1.0 ? fabs(dg[j]) : 1.0);

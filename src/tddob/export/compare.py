@@ -13,7 +13,26 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["compare_sil"]
+__all__ = ["compare_sil", "loop_kwargs"]
+
+
+def loop_kwargs(built: Any, steps: int | None = None) -> dict[str, Any]:
+    """The scenario's :func:`tddob.simulate` arguments on the reference loop, logging every
+    instant, with ``substeps="auto"`` resolved once for the scenario's own controller (the
+    compiled law has no ``law`` for the step analysis to read, so both runs take this
+    step), and the duration cut to ``steps`` instants when given."""
+    from tddob.loop.step import auto_substeps
+
+    kw = {**built.sim_kwargs, "loop": "reference", "log_every": 1}
+    T = float(kw["T"])
+    if steps is not None:
+        kw["duration"] = min(float(kw["duration"]), steps * T)
+    if kw.get("substeps") == "auto":
+        kw["substeps"] = auto_substeps(built.plant, built.controller, built.reference, T=T,
+                                       duration=float(kw["duration"]),
+                                       integrator=kw.get("integrator", "euler"),
+                                       q0=kw.get("q0"))
+    return kw
 
 
 def compare_sil(scenario: Any, folder: str | Path, name: str = "tddob_law", *,
@@ -40,9 +59,7 @@ def compare_sil(scenario: Any, folder: str | Path, name: str = "tddob_law", *,
     ex = exported_law(b.controller, joint_names=b.robot.joint_names,
                       plant_tau_limit=b.plant.tau_limit, robot=b.robot.name)
     c = compiled if compiled is not None else compile_law(folder, name, spec=b.controller.spec)
-    kw = {**b.sim_kwargs, "loop": "reference", "log_every": 1}
-    if steps is not None:
-        kw["duration"] = min(float(kw["duration"]), steps * float(kw["T"]))
+    kw = loop_kwargs(b, steps)
     rp = simulate(b.plant, ex.controller, b.reference, **kw)
     rc = simulate(b.plant, c, b.reference, **kw)
     n = min(len(rp), len(rc))
@@ -58,5 +75,5 @@ def compare_sil(scenario: Any, folder: str | Path, name: str = "tddob_law", *,
             "max_abs_q": diff(rp.q, rc.q), "max_abs_v": diff(rp.v, rc.v),
             "max_abs_tau": diff(rp.tau_applied, rc.tau_applied),
             "max_abs_d_hat": diff(getattr(rp, "d_hat", None), getattr(rc, "d_hat", None)),
-            "saturated_rows": sat, "compile_s": c.compile_s,
+            "saturated_rows": sat, "substeps": kw["substeps"], "compile_s": c.compile_s,
             "python_s": rp.metadata.get("wall_time_s"), "c_s": rc.metadata.get("wall_time_s")}

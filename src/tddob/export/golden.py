@@ -6,15 +6,17 @@ was given and what it gave at every sampling instant. ``NAME_golden.csv`` holds 
 per instant k (header line first, every number ``%.17g``):
 
     k, t, q0[j]..., v0[j]..., q_d[j]..., v_d[j]..., a_d[j]..., q[j]..., v[j]..., a[j]...,
-    tau[j]..., d_hat[j]...
+    tau[j]..., tau_applied[j]..., d_hat[j]...
 
 (j over the joints, nv order; q0, v0: the reset, the same on every row so that each row
 stands alone; q, v, a: the *measured* signals the law read (a = 0 when the law reads no
-acceleration); tau: the command, saturated, which is also the torque applied; d_hat: the
-law's estimate, 0 without one). A port replays it: ``init(q0, v0)``, then per row the
-command on the row's inputs (compared with tau and d_hat) and the commit of the row's tau
-(the torque the run applied), so that each row checks one sampling instant and rounding
-differences do not accumulate in the law's state (``NAME_golden_test.c`` does this);
+acceleration); tau: the command after the law's saturation; tau_applied: the torque the
+drive applied and the law recorded (= tau unless the scenario's interface has a rate limit
+or missed cycles); d_hat: the law's estimate, 0 without one). A port replays it:
+``init(q0, v0)``, then per row the command on the row's inputs (compared with tau and
+d_hat) and the commit of the row's tau_applied, so that each row checks one sampling
+instant and rounding differences do not accumulate in the law's state
+(``NAME_golden_test.c`` does this);
 ``NAME_golden.json`` describes the file.
 """
 
@@ -25,7 +27,6 @@ from typing import Any
 import numpy as np
 
 from tddob.controllers.linear import SIGNALS
-from tddob.errors import SimulationError
 from tddob.export.law import ExportedLaw
 
 __all__ = ["GoldenRun", "record", "golden_columns", "render_csv", "parse_csv", "FORMAT"]
@@ -43,13 +44,11 @@ class _Recorder:
         self.spec = getattr(inner, "spec", None)
         self.name = getattr(inner, "name", "law")
         n = self.nv
-        self.data = np.zeros((rows, 2 + 10 * n))  # see golden_columns
+        self.data = np.zeros((rows, 2 + 11 * n))  # see golden_columns
         self.k = 0
         self.rows = rows
         self.q0 = np.zeros(n)
         self.v0 = np.zeros(n)
-        self._tau = np.zeros(n)
-        self.mismatch: tuple[int, float] | None = None
 
     @property
     def ideal_gain(self) -> Any:
@@ -66,7 +65,6 @@ class _Recorder:
 
     def step(self, m: Any, r: Any) -> np.ndarray:
         tau = self.inner.step(m, r)
-        self._tau[:] = tau
         if self.k < self.rows:
             n = self.nv
             row = self.data[self.k]
@@ -75,28 +73,27 @@ class _Recorder:
                    m.a if self.acceleration == "sensor" else np.zeros(n))
             for i, x in enumerate(sig):
                 row[2 + i * n:2 + (i + 1) * n] = x
+            row[2 + 8 * n:2 + 9 * n] = tau
         return tau
 
     def commit(self, tau_applied: np.ndarray) -> None:
         self.inner.commit(tau_applied)
         if self.k < self.rows:
             n = self.nv
-            if self.mismatch is None and not np.array_equal(tau_applied, self._tau):
-                self.mismatch = (self.k, float(np.max(np.abs(tau_applied - self._tau))))
             row = self.data[self.k]
-            row[2 + 8 * n:2 + 9 * n] = tau_applied
+            row[2 + 9 * n:2 + 10 * n] = tau_applied
             dh = self.inner.disturbance_estimate
-            row[2 + 9 * n:] = 0.0 if dh is None else dh
+            row[2 + 10 * n:] = 0.0 if dh is None else dh
         self.k += 1
 
 
 def golden_columns(joint_names: tuple[str, ...] | list[str]) -> list[str]:
-    blocks = ("q0", "v0", *SIGNALS, "tau", "d_hat")
+    blocks = ("q0", "v0", *SIGNALS, "tau", "tau_applied", "d_hat")
     return ["k", "t"] + [f"{b}[{j}]" for b in blocks for j in joint_names]
 
 
 class GoldenRun:
-    """The recorded rows (rows, 2 + 10 nv), the reset, the run's message."""
+    """The recorded rows (rows, 2 + 11 nv), the reset, the run's message."""
 
     def __init__(self, data: np.ndarray, q0: np.ndarray, v0: np.ndarray, message: str,
                  success: bool) -> None:
@@ -112,26 +109,22 @@ class GoldenRun:
         tau = self.data[:, 2 + 8 * nv:2 + 9 * nv]
         return int(np.sum(np.any(np.abs(tau) >= tau_limit, axis=1)))
 
+    def drive_rows(self, nv: int) -> int:
+        """Instants at which the drive applied other than the command (a rate limit, a
+        missed cycle)."""
+        tau = self.data[:, 2 + 8 * nv:2 + 9 * nv]
+        app = self.data[:, 2 + 9 * nv:2 + 10 * nv]
+        return int(np.sum(np.any(tau != app, axis=1)))
 
-def record(ex: ExportedLaw, plant: Any, reference: Any, sim_kwargs: dict[str, Any],
-           steps: int) -> GoldenRun:
-    """Run the exported law's Python controller (reference loop) for ``steps`` instants.
 
-    Raises:
-        SimulationError: the torque applied differed from the command (the exported
-            saturation must make the plant's clip a no-op).
-    """
+def record(ex: ExportedLaw, built: Any, steps: int) -> GoldenRun:
+    """Run the exported law's Python controller on the scenario (``built``:
+    :meth:`Scenario.build`'s objects; reference loop) for ``steps`` instants."""
+    from tddob.export.compare import loop_kwargs
     from tddob.loop import simulate
 
-    T = float(sim_kwargs["T"])
-    kw = {**sim_kwargs, "loop": "reference", "log_every": 1,
-          "duration": min(float(sim_kwargs["duration"]), steps * T)}
     rec = _Recorder(ex.controller, steps)
-    res = simulate(plant, rec, reference, **kw)
-    if rec.mismatch is not None:
-        k, diff = rec.mismatch
-        raise SimulationError(f"golden: the plant applied a torque other than the exported "
-                              f"law's command at instant {k} (by {diff:g} N m)")
+    res = simulate(built.plant, rec, built.reference, **loop_kwargs(built, steps))
     rows = min(rec.k, steps)
     return GoldenRun(rec.data[:rows].copy(), rec.q0.copy(), rec.v0.copy(), res.message,
                      res.success)

@@ -433,7 +433,8 @@ def _test_cpp(name: str, gen: str) -> str:
 // a failed read or a NaN steps nothing and writes nothing, the efforts written are
 // exactly the C step's on the same inputs, and they follow the golden tau (the law runs
 // free here, so rounding differences accumulate in its state: default TOL 1e-6 relative
-// to max(1, |tau|); the replay check of the golden file itself is the C program's).
+// to max(1, |tau|), up to the first instant where the golden run's drive applied other
+// than the command; the replay check of the golden file itself is the C program's).
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
@@ -510,6 +511,8 @@ int main(int argc, char ** argv)
   long rows = 0;
   bool nan_seen = false;
   {name}_state direct;
+  bool following = true;  // the golden run applied the command so far
+  long compared = 0;
   while (std::getline(in, line)) {{
     std::vector<double> row;
     std::stringstream ss(line);
@@ -517,7 +520,7 @@ int main(int argc, char ** argv)
     while (std::getline(ss, cell, ',')) {{
       row.push_back(std::strtod(cell.c_str(), nullptr));
     }}
-    if (row.size() != 2 + 10 * n) {{
+    if (row.size() != 2 + 11 * n) {{
       std::fprintf(stderr, "malformed row %ld\\n", rows + 1);
       return 2;
     }}
@@ -525,6 +528,7 @@ int main(int argc, char ** argv)
     const double * v0 = q0 + n;
     const double * u = v0 + n;
     const double * tg = u + 6 * n;
+    const double * ta = tg + n;
     for (std::size_t j = 0; j < n; ++j) {{
       find(joints[j] + "/position").value = u[3 * n + j];
       find(joints[j] + "/velocity").value = u[4 * n + j];
@@ -578,15 +582,25 @@ int main(int argc, char ** argv)
         return fail("the effort written differs from the C step at row " +
           std::to_string(rows));
       }}
-      const double e = std::fabs(commands[j].value - tg[j]) / std::fmax(1.0, std::fabs(tg[j]));
-      if (std::isnan(e)) {{
-        nan_seen = true;
+      if (following) {{
+        const double e =
+          std::fabs(commands[j].value - tg[j]) / std::fmax(1.0, std::fabs(tg[j]));
+        if (std::isnan(e)) {{
+          nan_seen = true;
+        }}
+        worst = std::fmax(worst, e);
       }}
-      worst = std::fmax(worst, e);
     }}
+    for (std::size_t j = 0; j < n; ++j) {{
+      if (ta[j] != tg[j]) {{
+        following = false;  // the drive applied other than the command: NAME_step parts
+      }}
+    }}
+    compared += following ? 1 : 0;
     ++rows;
   }}
-  std::printf("rows %ld max_rel_tau %.3e tol %.1e\\n", rows, worst, tol);
+  std::printf("rows %ld compared %ld max_rel_tau %.3e tol %.1e\\n", rows, compared, worst,
+    tol);
   return rows > 0 && worst <= tol && !nan_seen ? 0 : 1;
 }}
 """
