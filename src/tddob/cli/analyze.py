@@ -74,6 +74,12 @@ def register(sub: Any) -> None:
     p.add_argument("--interface", action="store_true",
                    help="the real interface linearised: growth with a one-period delay "
                         "(jitter's worst case) and missing every m-th command (torque held)")
+    p.add_argument("--limit-cycles", action="store_true",
+                   help="describing-function limit cycles of the URDF's torque limits (with "
+                        "gravity's static torque) and --coulomb friction (JSON key "
+                        "'limit_cycles'; a plot into --out)")
+    p.add_argument("--coulomb", type=float, default=0.0,
+                   help="Coulomb friction [N m] for --limit-cycles (default 0)")
     p.add_argument("--out", default=None, help="output folder (maps, analysis.json)")
     p.add_argument("--json", action="store_true", help="machine-readable output")
     p.set_defaults(func=run)
@@ -285,6 +291,22 @@ def run(args: argparse.Namespace) -> int:
             if not args.json:
                 print(f"  T = {fr['T']:g} s margins: {format_margins(fr['margins'])}")
                 print(f"  T = {fr['T']:g} s {format_disk(fr['disk_margins'])}")
+    if args.limit_cycles:
+        if args.robot is None:
+            raise ConfigError("--limit-cycles: needs a ROBOT (its torque limits)")
+        from tddob.analysis.describing import limit_cycles, plot_cycles
+
+        qg = plant.q0
+        bias = (robot.gravity(robot.configuration(qg)) if grav == "linearised"
+                else None)
+        lc = limit_cycles(specs[0][0], plant, tau_limit=robot.effort_limits,
+                          coulomb=args.coulomb or None, tau_bias=bias)
+        if out_dir is not None:
+            plot_cycles(lc, out_dir / f"limit_cycles_{name}.png")
+            lc["png"] = f"limit_cycles_{name}.png"
+        report["limit_cycles"] = lc
+        if not args.json:
+            print(f"  limit cycles (describing functions): {lc['verdict']}")
     maps = []
     for item in args.map:
         names = [s.strip() for s in item.split(",")]
