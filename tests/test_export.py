@@ -14,7 +14,6 @@ import ctypes
 import json
 import re
 import shutil
-import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -31,6 +30,7 @@ from tddob.export import (
 )
 from tddob.export.c_code import c_number
 from tddob.export.compare import compare_sil, loop_kwargs
+from tddob.export.sil import run_core_test
 from tddob.loop import simulate
 from tddob.scenario import Scenario
 
@@ -213,21 +213,6 @@ def test_the_yaml_follows_ros2_controls_per_joint_map(tmp_path: Path) -> None:
         "position", "velocity", "acceleration"]
 
 
-def _core_test(pkg: Path, name: str, cc: str, cxx: str, work: Path) -> subprocess.CompletedProcess:
-    strict = ["-Wall", "-Wextra", "-Werror", "-pedantic"]
-    obj = work / f"{name}.o"
-    subprocess.run([cc, "-std=c99", *strict, "-c", str(pkg / "law" / f"{name}.c"), "-o",
-                    str(obj)], check=True, capture_output=True)
-    exe = work / "test_core"
-    build = subprocess.run([cxx, "-std=c++17", *strict, "-I", str(pkg / "include"), "-I",
-                            str(pkg / "law"), "-I", str(pkg / "test"),
-                            str(pkg / "test" / "test_core.cpp"), str(obj), "-o", str(exe)],
-                           capture_output=True, text=True)
-    assert build.returncode == 0, build.stderr[:2000]
-    return subprocess.run([str(exe), str(pkg / "test" / f"{name}_golden.csv")],
-                          capture_output=True, text=True)
-
-
 def test_the_ros2_package_and_its_core(tmp_path: Path, cc: str, cxx: str) -> None:
     out = tmp_path / "out"
     export_law(_scenario("stddob:K=2,D=10"), out, name="arm_law", golden_steps=300)
@@ -243,9 +228,9 @@ def test_the_ros2_package_and_its_core(tmp_path: Path, cc: str, cxx: str) -> Non
     assert '"joint1/effort"' not in cpp  # names come from the law, not hard-coded twice
     xml = (pkg / "arm_law_controller.xml").read_text()
     assert 'base_class_type="controller_interface::ControllerInterface"' in xml
-    run = _core_test(pkg, "arm_law", cc, cxx, tmp_path)
-    assert run.returncode == 0, run.stdout + run.stderr
-    assert float(re.search(r"max_rel_tau (\S+)", run.stdout).group(1)) <= 1e-9
+    core = run_core_test(out, "arm_law", cxx=cxx)
+    assert core["passed"] and core["rows"] == core["compared"] == 300, core
+    assert core["max_rel_tau"] <= 1e-9, core
 
 
 @pytest.mark.timeout(300)
@@ -259,8 +244,8 @@ def test_a_panda_export(tmp_path: Path, cc: str, cxx: str) -> None:
     assert check_strict(tmp_path) > 0
     golden = run_golden(tmp_path)
     assert golden["passed"], golden
-    run = _core_test(tmp_path / "tddob_law_controller", "tddob_law", cc, cxx, tmp_path)
-    assert run.returncode == 0, run.stdout + run.stderr
+    core = run_core_test(tmp_path, cxx=cxx)
+    assert core["passed"] and core["compared"] == 100, core
     sil = compare_sil(scenario, tmp_path)
     assert sil["rows"] == 101 and sil["saturated_rows"] > 0
     assert sil["max_abs_q"] <= 1e-12, sil
@@ -289,6 +274,7 @@ def test_cli_json_and_scenario_file(tmp_path: Path, capsys: pytest.CaptureFixtur
     assert code == 0
     assert out["label"] == "stddob:K=2,D=10" and out["nv"] == 2 and out["golden"]["rows"] == 50
     assert out["verify"]["golden"]["passed"] and out["verify"]["sil"]["max_abs_q"] <= 1e-12
+    assert out["verify"]["core"]["passed"]
     assert out["tau_limit"] == [150.0, 150.0]
     manifest = json.loads((tmp_path / "o" / "tddob_law_export.json").read_text())
     assert manifest["scenario"] == s.to_dict()

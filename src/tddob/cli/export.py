@@ -41,7 +41,8 @@ def register(sub: Any) -> None:
                    help="replace the files of an earlier export in --out")
     g.add_argument("--verify", action="store_true",
                    help="compile the C with -std=c99 -Wall -Wextra -Werror -pedantic, run the "
-                        "golden check and the software-in-the-loop run (needs a C compiler)")
+                        "golden check, the software-in-the-loop run and the ros2_control "
+                        "core's test (needs a C compiler; the core, a C++ one)")
     g.add_argument("--json", action="store_true", help="print a JSON summary")
     p.set_defaults(func=run)
 
@@ -102,18 +103,29 @@ def run(args: argparse.Namespace) -> int:
                   f"{v['golden']['max_rel_tau']:.2e} ({passed}); "
                   f"software in the loop: max |q_C - q_py| {v['sil']['max_abs_q']:.2e} rad, "
                   f"|tau| {v['sil']['max_abs_tau']:.2e} N m over {v['sil']['rows']} instants")
+            core = v["core"]
+            state = "passed" if core["passed"] else "FAILED"
+            print("ros2_control core: " + (f"skipped ({core['skipped']})" if "skipped" in core
+                                           else f"{core['output']} ({state})"))
     ok = not args.verify or (summary["verify"]["golden"]["passed"]
-                             and summary["verify"]["sil"]["max_abs_q"] <= 1e-12)
+                             and summary["verify"]["sil"]["max_abs_q"] <= 1e-12
+                             and summary["verify"]["core"]["passed"])
     return 0 if ok else 1
 
 
 def verify(scenario: Any, out: str, name: str) -> dict[str, Any]:
     """Compile strictly, run the golden check, and run the C law in the loop against the
     Python law (both on the reference loop, over the golden run's instants)."""
+    from tddob.errors import DependencyMissingError
     from tddob.export import check_strict, run_golden
     from tddob.export.compare import compare_sil
+    from tddob.export.sil import run_core_test
 
     strict = check_strict(out, name)
     golden = run_golden(out, name)
     sil = compare_sil(scenario, out, name, steps=golden["rows"])
-    return {"strict_compile_s": strict, "golden": golden, "sil": sil}
+    try:
+        core: dict[str, Any] = run_core_test(out, name)
+    except DependencyMissingError as e:  # the C law is checked; the C++ core needs c++
+        core = {"skipped": str(e), "passed": True}
+    return {"strict_compile_s": strict, "golden": golden, "sil": sil, "core": core}

@@ -29,8 +29,8 @@ import numpy as np
 from tddob.errors import ConfigError, DependencyMissingError, SimulationError
 from tddob.export.c_code import STRICT_FLAGS
 
-__all__ = ["find_compiler", "compile_law", "CompiledController", "check_strict", "run_golden",
-           "header_macros", "SHARED_FLAGS"]
+__all__ = ["find_compiler", "find_cxx_compiler", "compile_law", "CompiledController",
+           "check_strict", "run_golden", "run_core_test", "header_macros", "SHARED_FLAGS"]
 
 #: the shared library's flags (no -ffast-math, no FMA contraction)
 SHARED_FLAGS = ("-std=c99", "-O2", "-fPIC", "-shared", "-ffp-contract=off")
@@ -127,6 +127,53 @@ def run_golden(folder: str | Path, name: str = "tddob_law", *, tol: float = 1e-9
     return {"rows": int(m.group(1)), "max_rel_tau": float(m.group(2)),
             "max_rel_d_hat": float(m.group(3)), "tol": tol, "passed": proc.returncode == 0,
             "compile_s": secs}
+
+
+def find_cxx_compiler() -> str:
+    """The C++ compiler for the package's core test: ``$CXX``, else ``c++``, else ``g++``.
+
+    Raises:
+        DependencyMissingError: none of them exists.
+    """
+    env = os.environ.get("CXX")
+    for cand in ([env] if env else []) + ["c++", "g++"]:
+        path = shutil.which(cand)
+        if path:
+            return path
+    raise DependencyMissingError("compiler: no C++ compiler found (looked for $CXX, c++ and "
+                                 "g++ on PATH); install g++ to test the ros2_control core")
+
+
+def run_core_test(folder: str | Path, name: str = "tddob_law", *,
+                  compiler: str | None = None, cxx: str | None = None) -> dict[str, Any]:
+    """Build the ros2_control package's non-ROS core test (``NAME_controller/test``) against
+    its stub interfaces, ``-std=c++17 -Wall -Wextra -Werror -pedantic`` (the law with the
+    C99 flags), and run it on the package's golden vectors: rows, compared, the largest
+    relative difference, passed, seconds to build."""
+    pkg = Path(folder) / f"{name}_controller"
+    src = pkg / "test" / "test_core.cpp"
+    if not src.is_file():
+        raise ConfigError(f"folder: expected the exported package's {src.name} in "
+                          f"{src.parent}, found none")
+    cc = compiler or find_compiler()
+    cpp = cxx or find_cxx_compiler()
+    warn = [f for f in STRICT_FLAGS if f != "-std=c99"]
+    with tempfile.TemporaryDirectory(prefix="tddob-cxx-") as tmp:
+        obj, exe = Path(tmp) / "law.o", Path(tmp) / "test_core"
+        secs = _run([cc, *STRICT_FLAGS, "-ffp-contract=off", "-c",
+                     str(pkg / "law" / f"{name}.c"), "-o", str(obj)], f"law/{name}.c")
+        secs += _run([cpp, "-std=c++17", *warn, "-I", str(pkg / "include"), "-I",
+                      str(pkg / "law"), "-I", str(pkg / "test"), str(src), str(obj), "-o",
+                      str(exe)], "test/test_core.cpp with -std=c++17 " + " ".join(warn))
+        proc = subprocess.run([str(exe), str(pkg / "test" / f"{name}_golden.csv")],
+                              capture_output=True, text=True, timeout=300)
+    m = re.search(r"rows (\d+) compared (\d+) max_rel_tau (\S+)", proc.stdout)
+    if m is None:
+        out = (proc.stdout + proc.stderr).strip()[:300]
+        raise SimulationError(f"core: test_core failed: {out}")
+    return {"rows": int(m.group(1)), "compared": int(m.group(2)),
+            "max_rel_tau": float(m.group(3)), "passed": proc.returncode == 0,
+            "compile_s": secs, "output": proc.stdout.strip()}
 
 
 _P = ctypes.POINTER(ctypes.c_double)
