@@ -100,11 +100,34 @@ def test_the_real_interface_rate_limit_missed_cycles_jitter_drive_gravity(
     scenario = _scenario("stddob:K=2,D=10", tau_rate_limit=20000.0, missed_cycles=0.05,
                          jitter=2e-4, drive_gravity=True)
     m = export_law(scenario, tmp_path, golden_steps=300)
-    assert m["golden"]["drive_rows"] > 10  # the rate limit and the missed cycles acted
+    assert m["golden"]["drive_rows"] > 0  # the missed cycles held the torque
     golden = run_golden(tmp_path)
     assert golden["passed"], golden
     sil = compare_sil(scenario, tmp_path)
     assert sil["max_abs_q"] <= 1e-12 and sil["max_abs_tau"] <= 1e-8, sil
+
+
+def test_the_exported_law_limits_its_own_rate_as_the_drive_would(tmp_path: Path,
+                                                                  cc: str) -> None:
+    """A drive with a torque-rate limit: the exported law clips its command into
+    tau_applied(t - T) +- rate T itself (libfranka's limitRate), so the drive never clips,
+    NAME_step's own bookkeeping is exact, and the loop is the registry controller's under
+    the drive's clip."""
+    scenario = _scenario("stddob:K=2,D=10", tau_rate_limit=20000.0)
+    m = export_law(scenario, tmp_path, golden_steps=300)
+    assert m["golden"]["drive_rows"] == 0 and m["rate_step"] == [20.0, 20.0]
+    assert "TDDOB_LAW_HAS_RATE_LIMIT 1" in (tmp_path / "tddob_law.h").read_text()
+    assert run_golden(tmp_path)["passed"]
+    sil = compare_sil(scenario, tmp_path)
+    assert sil["drive_rate_limited"] == {"python": 0, "c": 0}
+    assert sil["max_abs_q"] <= 1e-12, sil
+    b = Scenario.from_dict(scenario).build()
+    kw = loop_kwargs(b)
+    plain = simulate(b.plant, b.controller, b.reference, **kw)
+    assert plain.metadata["interface"]["rate_limited_instants"] > 10  # the drive clipped
+    res_c = simulate(b.plant, compile_law(tmp_path), b.reference, **kw)
+    assert res_c.metadata["interface"]["rate_limited_instants"] == 0
+    assert np.max(np.abs(res_c.q - plain.q)) <= 1e-12
 
 
 def test_step_is_command_then_commit_of_its_own_torque(tmp_path: Path, cc: str) -> None:

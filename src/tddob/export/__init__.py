@@ -102,6 +102,8 @@ def render_export(ex: ExportedLaw, golden: Any, name: str) -> dict[str, str]:
         "robot": ex.robot, "joint_names": list(ex.joint_names), "nv": ex.nv, "nx": law.nx,
         "T": law.T, "states": list(law.states), "outputs": list(law.outputs),
         "uses_acceleration": ex.uses_acceleration,
+        "rate_step": None if ex.rate_step is None else [
+            float(x) if x < float("inf") else None for x in ex.rate_step],
         "tau_limit": None if lim is None else [float(x) if x < float("inf") else None
                                                for x in lim],
         "params": ex.params, "scenario": ex.scenario,
@@ -175,7 +177,9 @@ def export_law(scenario: Any, out: str | Path, *, name: str = DEFAULT_NAME,
         raise ConfigError(IDEAL_REFUSAL.format(name=s.controller))
     b = s.build()
     ex = exported_law(b.controller, joint_names=b.robot.joint_names,
-                      plant_tau_limit=b.plant.tau_limit, robot=b.robot.name, label=s.label,
+                      plant_tau_limit=b.plant.tau_limit,
+                      plant_tau_rate_limit=b.plant.tau_rate_limit, robot=b.robot.name,
+                      label=s.label,
                       scenario=s.to_dict())
     from tddob.export.golden import record
 

@@ -131,6 +131,7 @@ def render_header(ex: ExportedLaw, name: str, *, generator: str) -> str:
  * saturation and the bookkeeping of the applied torque (tau(t - T) of the DOBs):
  *
  *   y   = [C D] [x; u]           tau = clip(y[0..NV), -tau_limit, tau_limit)
+ *                                (then, with {N}_HAS_RATE_LIMIT, into tau(t - T) +- rate T)
  *   x+  = [A B E] [x; u; tau]    (tau: the torque applied over the coming period)
  *
  * u = [q_d, v_d, a_d, q, v, a]: reference position [rad], velocity [rad/s],
@@ -162,6 +163,7 @@ extern "C" {{
 #define {N}_USES_ACCELERATION {uses_a}
 #define {N}_HAS_ESTIMATE {int(law.has_estimate)}
 #define {N}_HAS_SATURATION {int(law.tau_limit is not None)}
+#define {N}_HAS_RATE_LIMIT {int(ex.rate_step is not None)}
 
 typedef struct {{
     double z[{N}_NZ];  /* [x | u | tau_applied] of the current instant */
@@ -210,6 +212,10 @@ def render_source(ex: ExportedLaw, name: str, *, generator: str) -> str:
     if nx:
         lines += _matrix(f"{N}_GX", law.state_gain(), "[A B E]: the next state from z")
         lines += _matrix(f"{N}_X0", law.X0, "X0: x_0 from [q0; v0]")
+    if ex.rate_step is not None:
+        lines += ["/* the rate limit |tau_j - tau_applied_j(t - T)| <= R_j = rate_j T [N m] */",
+                  f"static const double {N}_RATE_STEP[{nv}] = {{"
+                  + ", ".join(c_number(v) for v in ex.rate_step) + "};"]
     if law.tau_limit is not None:
         lines += ["/* the saturation |tau_j| <= L_j [N m] (HUGE_VAL: none) */",
                   f"static const double {N}_TAU_LIMIT[{nv}] = {{"
@@ -254,6 +260,12 @@ def render_source(ex: ExportedLaw, name: str, *, generator: str) -> str:
                   f"        if (s->y[i] > {N}_TAU_LIMIT[i]) s->y[i] = {N}_TAU_LIMIT[i];",
                   f"        if (s->y[i] < -{N}_TAU_LIMIT[i]) s->y[i] = -{N}_TAU_LIMIT[i];",
                   "    }"]
+    if ex.rate_step is not None:
+        lines += [f"    for (i = 0; i < {N}_NV; ++i) {{  /* against the torque applied last */",
+                  f"        const double hi = s->z[{N}_TAU0 + i] + {N}_RATE_STEP[i];",
+                  f"        const double lo = s->z[{N}_TAU0 + i] - {N}_RATE_STEP[i];",
+                  "        if (s->y[i] > hi) s->y[i] = hi;",
+                  "        if (s->y[i] < lo) s->y[i] = lo;", "    }"]
     lines += [f"    for (i = 0; i < {N}_NV; ++i) tau[i] = s->y[i];", "}", ""]
     # commit
     lines += [f"void {name}_commit({name}_state *s, const double tau_applied[])", "{",

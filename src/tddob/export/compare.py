@@ -57,7 +57,8 @@ def compare_sil(scenario: Any, folder: str | Path, name: str = "tddob_law", *,
     s = scenario_of(scenario)
     b = s.build()
     ex = exported_law(b.controller, joint_names=b.robot.joint_names,
-                      plant_tau_limit=b.plant.tau_limit, robot=b.robot.name)
+                      plant_tau_limit=b.plant.tau_limit,
+                      plant_tau_rate_limit=b.plant.tau_rate_limit, robot=b.robot.name)
     c = compiled if compiled is not None else compile_law(folder, name, spec=b.controller.spec)
     kw = loop_kwargs(b, steps)
     rp = simulate(b.plant, ex.controller, b.reference, **kw)
@@ -75,5 +76,12 @@ def compare_sil(scenario: Any, folder: str | Path, name: str = "tddob_law", *,
             "max_abs_q": diff(rp.q, rc.q), "max_abs_v": diff(rp.v, rc.v),
             "max_abs_tau": diff(rp.tau_applied, rc.tau_applied),
             "max_abs_d_hat": diff(getattr(rp, "d_hat", None), getattr(rc, "d_hat", None)),
-            "saturated_rows": sat, "substeps": kw["substeps"], "compile_s": c.compile_s,
+            "saturated_rows": sat,
+            "drive_rate_limited": {"python": _rate_limited(rp), "c": _rate_limited(rc)},
+            "substeps": kw["substeps"], "compile_s": c.compile_s,
             "python_s": rp.metadata.get("wall_time_s"), "c_s": rc.metadata.get("wall_time_s")}
+
+
+def _rate_limited(res: Any) -> int:
+    """Instants at which the plant's drive clipped the torque rate (0 without a limit)."""
+    return int((res.metadata.get("interface") or {}).get("rate_limited_instants", 0))

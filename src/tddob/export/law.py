@@ -12,6 +12,14 @@ drive clips the command to its limit, and the law's delayed-torque state must ho
 was applied, so the exported step saturates to that limit itself
 (clip(clip(y, L_c), L_p) = clip(y, min(L_c, L_p)) exactly, so a tddob run of the Python
 controller and of the exported law apply the same torques).
+
+Where the plant's drive limits the torque rate (``Interface.tau_rate_limit``, libfranka's
+1000 N m/s), the exported law limits its own command the same way, after the saturation,
+against the torque applied over the previous period (0 before the run), as libfranka's
+``limitRate`` does on the client side: the drive then never clips, the law's delayed
+torque stays the applied one even where ``NAME_step`` commits its own command, and a
+Franka never sees a rate it would reject. The Python controller of the exported law
+(:class:`ExportedController`) does the same, so both still apply the same torques.
 """
 
 from __future__ import annotations
@@ -27,7 +35,8 @@ import numpy as np
 from tddob.controllers.linear import LinearController, LinearLaw
 from tddob.errors import ConfigError
 
-__all__ = ["ExportedLaw", "exported_law", "check_name", "C_KEYWORDS", "IDEAL_REFUSAL"]
+__all__ = ["ExportedLaw", "ExportedController", "exported_law", "check_name", "C_KEYWORDS",
+           "IDEAL_REFUSAL"]
 
 #: C99's keywords (an exported name must not be one)
 C_KEYWORDS = frozenset(
@@ -50,13 +59,43 @@ def check_name(name: Any) -> str:
     return name
 
 
+class ExportedController(LinearController):
+    """The exported law in Python: the LinearLaw's step and commit, and the rate limit of
+    the command (``rate_step`` [N m] per period, (nv,); None: none) against the torque
+    committed last. Runs on the reference loop only (``law`` does not hold the rate limit:
+    the fused loop would leave it out)."""
+
+    def __init__(self, spec: Any, law: LinearLaw, rate_step: np.ndarray | None,
+                 name: str) -> None:
+        super().__init__(spec, law)
+        self.name = name
+        self.rate_step = rate_step
+        self._prev = np.zeros(law.nv)
+
+    def reset(self, q0: np.ndarray, v0: np.ndarray) -> None:
+        super().reset(q0, v0)
+        self._prev = np.zeros(np.shape(q0))
+
+    def step(self, measurement: Any, reference: Any) -> np.ndarray:
+        tau = super().step(measurement, reference)
+        if self.rate_step is not None:
+            np.clip(tau, self._prev - self.rate_step, self._prev + self.rate_step, out=tau)
+        return tau
+
+    def commit(self, tau_applied: np.ndarray) -> None:
+        super().commit(tau_applied)
+        self._prev[...] = tau_applied
+
+
 @dataclass(frozen=True, eq=False)
 class ExportedLaw:
     """One law ready to be written out.
 
     Attributes:
         law: the LinearLaw, its ``tau_limit`` the effective saturation (None: none).
-        controller: a Python controller of exactly this law (the golden run steps it).
+        rate_step: the rate limit per period [N m] (nv,) (inf: none), or None.
+        controller: a Python controller of exactly this law (:class:`ExportedController`;
+            the golden run steps it).
         name: the controller's registry name (``"stddob"``).
         label: the controller in the one spelling (``"stddob:K=2,D=10"``).
         joint_names: (nv) from the URDF, nv order.
@@ -66,6 +105,7 @@ class ExportedLaw:
     """
 
     law: LinearLaw
+    rate_step: np.ndarray | None
     controller: Any
     name: str
     label: str
@@ -88,7 +128,8 @@ def _limit(x: Any, nv: int) -> np.ndarray:
 
 
 def exported_law(controller: Any, *, joint_names: list[str] | tuple[str, ...],
-                 plant_tau_limit: Any = None, robot: str = "", label: str | None = None,
+                 plant_tau_limit: Any = None, plant_tau_rate_limit: Any = None,
+                 robot: str = "", label: str | None = None,
                  scenario: dict[str, Any] | None = None) -> ExportedLaw:
     """The exportable form of ``controller`` (see the module docstring).
 
@@ -96,6 +137,7 @@ def exported_law(controller: Any, *, joint_names: list[str] | tuple[str, ...],
         controller: a built controller (``tddob.build(...)``, ``Scenario.build().controller``).
         joint_names: the arm's joints, nv order.
         plant_tau_limit: the plant's |tau| limit (nv,) [N m] (inf = none) or None.
+        plant_tau_rate_limit: the drive's torque-rate limit (nv,) [N m/s] or None.
         robot, label, scenario: recorded in the outputs.
 
     Raises:
@@ -130,11 +172,15 @@ def exported_law(controller: Any, *, joint_names: list[str] | tuple[str, ...],
     if tau_limit is not None:
         tau_limit.setflags(write=False)
     law = dataclasses.replace(law, tau_limit=tau_limit)
-    ctrl = LinearController(getattr(controller, "spec", None), law)
-    ctrl.name = name
+    rate = None if plant_tau_rate_limit is None else _limit(plant_tau_rate_limit, nv)
+    rate_step = None if rate is None or np.all(np.isinf(rate)) else rate * law.T
     spec = getattr(controller, "spec", None)
+    ctrl = ExportedController(spec, law, rate_step, name)
     params: dict[str, Any] = dict(spec.to_dict()) if spec is not None and hasattr(
         spec, "to_dict") else {}
     params.update(tau_limit=eff.tolist(), controller_tau_limit=own.tolist(),
                   plant_tau_limit=plant.tolist())
-    return ExportedLaw(law, ctrl, name, label or name, names, params, robot, scenario)
+    if rate_step is not None:
+        params["tau_rate_limit"] = (rate_step / law.T).tolist()
+    return ExportedLaw(law, rate_step, ctrl, name, label or name, names, params, robot,
+                       scenario)

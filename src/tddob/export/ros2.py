@@ -1042,8 +1042,9 @@ non-ROS core (`include/{name}_controller/core.hpp`) against the stub interfaces 
 
 * claims `<joint>/effort` for every joint and reads `<joint>/position`, `<joint>/velocity`{acc}
   (found by name, in any order);
-* at every `update()`: reads them, runs one step of the exported law (its own saturation
-  and the bookkeeping of the applied torque included) and writes the effort; nothing is
+* at every `update()`: reads them, runs one step of the exported law (its own saturation,
+  its torque-rate limit where the drive has one, and the bookkeeping of the applied torque
+  included) and writes the effort; nothing is
   allocated there. A failed read or a non-finite measurement steps nothing, writes nothing
   and returns `ERROR`;
 * the reference comes from `~/reference` (`trajectory_msgs/msg/JointTrajectoryPoint`:
