@@ -10,7 +10,10 @@ Prints rho (spectral radius of the closed-loop matrix), the dominant growth rate
 its arrays (JSON) into ``--out``; ``--freq`` adds the closed-loop frequency responses and
 margins (``tddob.analysis.frequency``; Bode plots into ``--out``) and, for ``--controller``
 loops, the disk margins one joint at a time and all joints at once
-(``tddob.analysis.disk``; key ``disk_margins``). See docs/analysis.md.
+(``tddob.analysis.disk``; key ``disk_margins``); ``--workspace N`` the stability over N
+sampled poses per alpha (``tddob.analysis.workspace``); ``--limit-cycles`` the
+describing-function limit cycles (``tddob.analysis.describing``). See docs/analysis.md and
+docs/robustness.md.
 """
 
 from __future__ import annotations
@@ -78,6 +81,10 @@ def register(sub: Any) -> None:
                    help="describing-function limit cycles of the URDF's torque limits (with "
                         "gravity's static torque) and --coulomb friction (JSON key "
                         "'limit_cycles'; a plot into --out)")
+    p.add_argument("--workspace", type=int, default=None, metavar="N",
+                   help="stability over N sampled poses for each alpha of --range "
+                        "alpha=LO:HI:n (default 0.2:1.6:8): the share stable and where not "
+                        "(JSON key 'workspace'; a plot into --out)")
     p.add_argument("--coulomb", type=float, default=0.0,
                    help="Coulomb friction [N m] for --limit-cycles (default 0)")
     p.add_argument("--out", default=None, help="output folder (maps, analysis.json)")
@@ -291,6 +298,24 @@ def run(args: argparse.Namespace) -> int:
             if not args.json:
                 print(f"  T = {fr['T']:g} s margins: {format_margins(fr['margins'])}")
                 print(f"  T = {fr['T']:g} s {format_disk(fr['disk_margins'])}")
+    if args.workspace is not None:
+        if args.robot is None:
+            raise ConfigError("--workspace: needs a ROBOT (its poses)")
+        from tddob.analysis.workspace import workspace_map
+
+        alphas = (_grid("alpha", ranges, 8) if "alpha" in ranges
+                  else np.linspace(0.2, 1.6, 8))
+        wm = workspace_map(robot, specs[0][0], alpha=alphas, n_poses=args.workspace,
+                           viscous=visc, gravity=grav)
+        ws = wm.summary()
+        if out_dir is not None:
+            wm.plot(out_dir / f"workspace_{name}.png")
+            ws["png"] = f"workspace_{name}.png"
+        report["workspace"] = ws
+        if not args.json:
+            share = ", ".join(f"{a:.3g}: {100 * x:.0f} %" for a, x in
+                              zip(ws["alpha"], ws["share_stable"], strict=True))
+            print(f"  workspace ({ws['n_poses']} poses), stable share per alpha: {share}")
     if args.limit_cycles:
         if args.robot is None:
             raise ConfigError("--limit-cycles: needs a ROBOT (its torque limits)")
