@@ -43,7 +43,8 @@ BASE = {"robot": "two_link", "friction": "paper", "mhat_scale": 0.5,
 
 LAWS = ["pd", "pd:feedforward=true", "tddob:accel=sensor", "tddob:accel=estimated",
         "tddob:accel=estimated,estimator=position", "stddob:K=2,D=10",
-        "stddob:K=3,K_side=right", "dob"]
+        "stddob:K=3,K_side=right", "stddob:K=2,D=10,anti_windup=back_calculation,aw_gain=0.3",
+        "dob"]
 
 
 @pytest.fixture(scope="module")
@@ -77,7 +78,8 @@ def test_every_builtin_law_runs_as_c_in_the_loop(law: str, tmp_path: Path, cc: s
     golden = run_golden(tmp_path)  # built with -std=c99 -Wall -Wextra -Werror -pedantic
     assert golden["passed"] and golden["rows"] == 200, golden
     assert golden["max_rel_tau"] <= 1e-9 and golden["max_rel_d_hat"] <= 1e-9
-    sil = compare_sil(scenario, tmp_path)
+    c = compile_law(tmp_path)
+    sil = compare_sil(scenario, tmp_path, compiled=c)
     assert sil["rows"] == sil["rows_python"] == sil["rows_c"] == 401
     assert sil["saturated_rows"] > 0  # the saturation is active
     assert sil["max_abs_q"] <= 1e-12, sil
@@ -87,7 +89,7 @@ def test_every_builtin_law_runs_as_c_in_the_loop(law: str, tmp_path: Path, cc: s
     b = Scenario.from_dict(scenario).build()
     kw = loop_kwargs(b)
     plain = simulate(b.plant, b.controller, b.reference, **kw)
-    res_c = simulate(b.plant, compile_law(tmp_path), b.reference, **kw)
+    res_c = simulate(b.plant, c, b.reference, **kw)  # the same library, reset
     assert res_c.metadata["loop"] == "reference"
     assert np.max(np.abs(res_c.q - plain.q)) <= 1e-12
 
@@ -136,7 +138,7 @@ def test_step_is_command_then_commit_of_its_own_torque(tmp_path: Path, cc: str) 
     P = ctypes.POINTER(ctypes.c_double)
     for fn in ("tddob_law_init", "tddob_law_step", "tddob_law_command", "tddob_law_commit"):
         lib[fn].restype = None
-    lib.tddob_law_state_size.restype = ctypes.c_size_t
+    lib.tddob_law_state_size.restype = ctypes.c_ulong
     a = ctypes.create_string_buffer(lib.tddob_law_state_size())
     b = ctypes.create_string_buffer(lib.tddob_law_state_size())
     rows = np.loadtxt(tmp_path / "tddob_law_golden.csv", delimiter=",", skiprows=1)
@@ -174,6 +176,9 @@ def test_the_printed_constants_are_the_law_bit_for_bit(tmp_path: Path) -> None:
     for x in np.concatenate((rng.standard_normal(200) * 10.0 ** rng.integers(-300, 300, 200),
                              [0.1, 1 / 3, 2.4 * 0.5, 5e-324, 1.7976931348623157e308])):
         assert float(c_number(x)) == x
+    header = (tmp_path / "tddob_law.h").read_text()
+    assert set(re.findall(r"#include\s*(\S+)", header + text)) == {'"tddob_law.h"', "<math.h>"}
+    assert not re.search(r"\b(malloc|calloc|realloc|free)\s*\(", text)
     # no file-scope object that could hold state: every one is static const
     scope = [ln for ln in text.splitlines()
              if re.match(r"(static |const |double |int )", ln) and "(" not in ln]

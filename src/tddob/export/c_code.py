@@ -9,8 +9,8 @@ One sampling instant of the exported law is what the Python controller's ``step`
 ``NAME_commit(tau_applied)``: d_hat += F tau_applied, x+ = [A B E] z;
 ``NAME_step`` = command, then commit of its own tau (what a drive that applies the command
 does). The matrices are printed with ``%.17g`` (every double round-trips), the sums run
-in column order, no fused multiply-add is asked for; only ``<math.h>`` (HUGE_VAL) and
-``<stddef.h>`` (size_t) are included; nothing is allocated and nothing global holds state.
+in column order, no fused multiply-add is asked for; only ``<math.h>`` (HUGE_VAL) is
+included; nothing is allocated and nothing global holds state.
 """
 
 from __future__ import annotations
@@ -149,8 +149,6 @@ def render_header(ex: ExportedLaw, name: str, *, generator: str) -> str:
 #ifndef {guard}
 #define {guard}
 
-#include <stddef.h>
-
 #ifdef __cplusplus
 extern "C" {{
 #endif
@@ -185,7 +183,7 @@ void {name}_commit({name}_state *s, const double tau_applied[]);
 /* the disturbance estimate of the last command [N m] (zeros when {N}_HAS_ESTIMATE is 0) */
 void {name}_estimate(const {name}_state *s, double d_hat[]);
 const {name}_params *{name}_parameters(void);
-size_t {name}_state_size(void);
+unsigned long {name}_state_size(void);  /* sizeof({name}_state), for foreign callers */
 
 #ifdef __cplusplus
 }}
@@ -298,7 +296,8 @@ def render_source(ex: ExportedLaw, name: str, *, generator: str) -> str:
               "}" if law.has_estimate else "    (void)s;\n}", "",
               f"const {name}_params *{name}_parameters(void)", "{",
               f"    return &{N}_PARAMS;", "}", "",
-              f"size_t {name}_state_size(void)", "{", f"    return sizeof({name}_state);", "}", ""]
+              f"unsigned long {name}_state_size(void)", "{",
+              f"    return (unsigned long)sizeof({name}_state);", "}", ""]
     return "\n".join(lines)
 
 

@@ -36,19 +36,24 @@ __all__ = ["find_compiler", "find_cxx_compiler", "compile_law", "CompiledControl
 SHARED_FLAGS = ("-std=c99", "-O2", "-fPIC", "-shared", "-ffp-contract=off")
 
 
+def _which(var: str, names: tuple[str, str], what: str, why: str) -> str:
+    """``$var``, else the first of ``names`` on the PATH, else one line saying so."""
+    env = os.environ.get(var)
+    for cand in ([env] if env else []) + list(names):
+        path = shutil.which(cand)
+        if path:
+            return path
+    raise DependencyMissingError(f"compiler: no {what} compiler found (looked for ${var}, "
+                                 f"{names[0]} and {names[1]} on PATH); {why}")
+
+
 def find_compiler() -> str:
     """The C compiler: ``$CC``, else ``gcc``, else ``cc`` on the PATH.
 
     Raises:
         DependencyMissingError: none of them exists.
     """
-    env = os.environ.get("CC")
-    for cand in ([env] if env else []) + ["gcc", "cc"]:
-        path = shutil.which(cand)
-        if path:
-            return path
-    raise DependencyMissingError("compiler: no C compiler found (looked for $CC, gcc and cc "
-                                 "on PATH); install gcc to compile an exported law")
+    return _which("CC", ("gcc", "cc"), "C", "install gcc to compile an exported law")
 
 
 def _run(cmd: list[str], what: str) -> float:
@@ -135,13 +140,7 @@ def find_cxx_compiler() -> str:
     Raises:
         DependencyMissingError: none of them exists.
     """
-    env = os.environ.get("CXX")
-    for cand in ([env] if env else []) + ["c++", "g++"]:
-        path = shutil.which(cand)
-        if path:
-            return path
-    raise DependencyMissingError("compiler: no C++ compiler found (looked for $CXX, c++ and "
-                                 "g++ on PATH); install g++ to test the ros2_control core")
+    return _which("CXX", ("c++", "g++"), "C++", "install g++ to test the ros2_control core")
 
 
 def run_core_test(folder: str | Path, name: str = "tddob_law", *,
@@ -203,7 +202,7 @@ class CompiledController:
         self.name = f"c:{name}"
         for fn in ("init", "command", "commit", "estimate", "state_size"):
             getattr(lib, f"{name}_{fn}")  # AttributeError early if the library is not the law
-        lib[f"{name}_state_size"].restype = ctypes.c_size_t
+        lib[f"{name}_state_size"].restype = ctypes.c_ulong
         lib[f"{name}_state_size"].argtypes = []
         vp = ctypes.c_void_p
         lib[f"{name}_init"].argtypes = [vp, _P, _P]
