@@ -297,12 +297,18 @@ def test_cli_json_and_scenario_file(tmp_path: Path, capsys: pytest.CaptureFixtur
     s = Scenario.from_dict(_scenario("stddob:K=2,D=10", duration=0.1))
     s.save(tmp_path / "run.json")
     code = main(["export", "--scenario", str(tmp_path / "run.json"), "--out",
-                 str(tmp_path / "o"), "--golden-steps", "50", "--verify", "--json"])
+                 str(tmp_path / "o"), "--golden-steps", "50", "--verify", "--json",
+                 "--plot", str(tmp_path / "sil.png")])
     out = json.loads(capsys.readouterr().out)
     assert code == 0
     assert out["label"] == "stddob:K=2,D=10" and out["nv"] == 2 and out["golden"]["rows"] == 50
     assert out["verify"]["golden"]["passed"] and out["verify"]["sil"]["max_abs_q"] <= 1e-12
     assert out["verify"]["core"]["passed"]
+    assert (tmp_path / "sil.png").stat().st_size > 10_000
+    code = main(["export", "two_link", "--out", str(tmp_path / "r"), "--plot", "x.png"])
+    assert code == 2 and "--plot: draws the software-in-the-loop run of --verify" in \
+        capsys.readouterr().err
+    assert not (tmp_path / "r").exists()
     assert out["tau_limit"] == [150.0, 150.0]
     manifest = json.loads((tmp_path / "o" / "tddob_law_export.json").read_text())
     assert manifest["scenario"] == s.to_dict()

@@ -43,6 +43,9 @@ def register(sub: Any) -> None:
                    help="compile the C with -std=c99 -Wall -Wextra -Werror -pedantic, run the "
                         "golden check, the software-in-the-loop run and the ros2_control "
                         "core's test (needs a C compiler; the core, a C++ one)")
+    g.add_argument("--plot", default=None, metavar="PNG",
+                   help="with --verify: draw the Python and the C trajectories and their "
+                        "difference")
     g.add_argument("--json", action="store_true", help="print a JSON summary")
     p.set_defaults(func=run)
 
@@ -70,6 +73,9 @@ def run(args: argparse.Namespace) -> int:
     from tddob.cli.simulate import flag_names
     from tddob.export import export_law
 
+    if args.plot is not None and not args.verify:
+        raise ConfigError("--plot: draws the software-in-the-loop run of --verify; give "
+                          "--verify too")
     try:
         scenario = _scenario(args)
         manifest = export_law(scenario, args.out, name=args.name, force=args.force,
@@ -86,7 +92,7 @@ def run(args: argparse.Namespace) -> int:
     summary["out"] = args.out
     summary["files"] = manifest["written"]
     if args.verify:
-        summary["verify"] = verify(scenario, args.out, args.name)
+        summary["verify"] = verify(scenario, args.out, args.name, plot=args.plot)
     if args.json:
         emit_json(summary)
     else:
@@ -113,7 +119,7 @@ def run(args: argparse.Namespace) -> int:
     return 0 if ok else 1
 
 
-def verify(scenario: Any, out: str, name: str) -> dict[str, Any]:
+def verify(scenario: Any, out: str, name: str, plot: str | None = None) -> dict[str, Any]:
     """Compile strictly, run the golden check, and run the C law in the loop against the
     Python law (both on the reference loop, over the golden run's instants)."""
     from tddob.errors import DependencyMissingError
@@ -123,7 +129,7 @@ def verify(scenario: Any, out: str, name: str) -> dict[str, Any]:
 
     strict = check_strict(out, name)
     golden = run_golden(out, name)
-    sil = compare_sil(scenario, out, name, steps=golden["rows"])
+    sil = compare_sil(scenario, out, name, steps=golden["rows"], plot=plot)
     try:
         core: dict[str, Any] = run_core_test(out, name)
     except DependencyMissingError as e:  # the C law is checked; the C++ core needs c++

@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["compare_sil", "loop_kwargs"]
+__all__ = ["compare_sil", "loop_kwargs", "plot_sil"]
 
 
 def loop_kwargs(built: Any, steps: int | None = None) -> dict[str, Any]:
@@ -36,7 +36,8 @@ def loop_kwargs(built: Any, steps: int | None = None) -> dict[str, Any]:
 
 
 def compare_sil(scenario: Any, folder: str | Path, name: str = "tddob_law", *,
-                steps: int | None = None, compiled: Any = None) -> dict[str, Any]:
+                steps: int | None = None, compiled: Any = None,
+                plot: str | Path | None = None) -> dict[str, Any]:
     """Max |difference| of q, v, tau_applied and d_hat between the Python law and the C law.
 
     Args:
@@ -44,6 +45,7 @@ def compare_sil(scenario: Any, folder: str | Path, name: str = "tddob_law", *,
         folder, name: the export.
         steps: sampling instants to run (default: the scenario's duration).
         compiled: a :class:`~tddob.export.sil.CompiledController` to reuse.
+        plot: a PNG path: both trajectories and their difference (:func:`plot_sil`).
 
     Returns:
         ``{"rows", "max_abs_q" [rad], "max_abs_v" [rad/s], "max_abs_tau" [N m],
@@ -70,6 +72,8 @@ def compare_sil(scenario: Any, folder: str | Path, name: str = "tddob_law", *,
             return 0.0 if a is None and b_ is None else float("nan")
         return float(np.max(np.abs(np.asarray(a)[:n] - np.asarray(b_)[:n]))) if n else 0.0
 
+    if plot is not None:
+        plot_sil(rp, rc, plot)
     lim = ex.law.tau_limit
     sat = 0 if lim is None else int(np.sum(np.any(np.abs(rp.tau_applied[:n]) >= lim, axis=1)))
     return {"rows": n, "rows_python": len(rp), "rows_c": len(rc),
@@ -85,3 +89,30 @@ def compare_sil(scenario: Any, folder: str | Path, name: str = "tddob_law", *,
 def _rate_limited(res: Any) -> int:
     """Instants at which the plant's drive clipped the torque rate (0 without a limit)."""
     return int((res.metadata.get("interface") or {}).get("rate_limited_instants", 0))
+
+
+def plot_sil(python: Any, c: Any, path: str | Path | None = None) -> Any:
+    """(a) q per joint, the Python law solid and the C law dashed; (b) |q_C - q_py| [rad]
+    and |tau_C - tau_py| [N m] per instant (largest over the joints, log scale; exact
+    zeros drawn at 1e-18). Written atomically to ``path``; without one, the Figure."""
+    from tddob.plotting import save, subplots
+
+    n = min(len(python), len(c))
+    fig, ax = subplots(1, 2)
+    t = python.t[:n]
+    names = python.metadata.get("joint_names") or [str(j) for j in range(python.q.shape[1])]
+    for j, name in enumerate(names):
+        line, = ax[0, 0].plot(t, python.q[:n, j], label=f"{name} (Python)")
+        ax[0, 0].plot(t, c.q[:n, j], "--", color=line.get_color(), label=f"{name} (C)")
+    ax[0, 0].set(xlabel="t [s]", ylabel="q [rad]", title="(a) the Python law and the C law")
+    ax[0, 0].legend(fontsize=7)
+    floor = 1e-18
+    dq = np.max(np.abs(c.q[:n] - python.q[:n]), axis=1)
+    dt = np.max(np.abs(c.tau_applied[:n] - python.tau_applied[:n]), axis=1)
+    ax[0, 1].semilogy(t, np.maximum(dq, floor), label="|q_C - q_py| [rad]")
+    ax[0, 1].semilogy(t, np.maximum(dt, floor), label="|tau_C - tau_py| [N m]")
+    ax[0, 1].axhline(1e-12, color="k", lw=0.8, ls=":", label="1e-12 rad (the bound on q)")
+    ax[0, 1].set(xlabel="t [s]", ylabel="largest over the joints",
+                 title="(b) C minus Python, same loop")
+    ax[0, 1].legend(fontsize=7)
+    return save(fig, None if path is None else Path(path))
