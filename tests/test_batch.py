@@ -166,3 +166,27 @@ def test_batch_result_to_dataframe_and_plot(two_link, tmp_path):
     assert len(fig.axes) == 2 and len(fig.axes[0].lines) == 2
     assert (tmp_path / "batch.png").read_bytes()[:4] == b"\x89PNG"
     assert br.to_dict()["arms"][0]["verdict"] in ("settling", "oscillating")
+
+
+def test_an_arm_with_a_mimic_joint_batches_arm_by_arm_and_equals_single_runs():
+    """Pinocchio's ABA (and abaInParallel) has no mimic joint: such a group is stepped arm by
+    arm with CRBA and a solve, and each arm still equals simulate of it alone."""
+    from pathlib import Path
+
+    from tddob.model.robot import Robot
+
+    robot = Robot.from_urdf(Path(__file__).parent / "data" / "hostile_urdf" / "joint_mimic.urdf")
+    assert robot.nv == 1 and robot.mimic_joints == {"j2": "j1"}
+    plants = [Plant(robot), Plant(robot, friction=Friction(Fc=0.2, Fv=0.1))]
+    refs = [Quintic([0.0], [0.3], 0.2), Step([0.3])]
+
+    def make():
+        return [build("stddob", nv=1, Mhat=np.eye(1) * 0.05, T=T, Kp=100.0, Kd=20.0)
+                for _ in plants]
+
+    br = simulate_batch(plants, make(), refs, T=T, duration=0.1, q0=[0.0], check_reference="ignore")
+    for b, c in enumerate(make()):
+        single = simulate(plants[b], c, refs[b], T=T, duration=0.1, q0=[0.0],
+                          check_reference="ignore")
+        assert single.success
+        assert_same(single, br[b])

@@ -51,3 +51,37 @@ def test_cli_errors_are_one_line_exit_2(args: list[str], needle: str) -> None:
     assert needle in out.stderr
     assert "Traceback" not in out.stderr
     assert len(out.stderr.strip().splitlines()) == 1
+
+
+def _subparser(name: str):
+    import argparse
+
+    from tddob.cli import build_parser
+
+    sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
+    return sub.choices[name]
+
+
+def test_every_simulate_flag_has_help_text() -> None:
+    p = _subparser("simulate")
+    bare = [a.option_strings[0] for a in p._actions
+            if a.option_strings and not (a.help or "").strip()]
+    assert not bare, bare
+
+
+def test_simulate_and_analyze_say_mhat_scale_and_the_message_names_no_python_argument(
+        tmp_path, capsys: pytest.CaptureFixture[str]) -> None:
+    a = _subparser("analyze").parse_args(["two_link", "--alpha", "0.5"])
+    b = _subparser("analyze").parse_args(["two_link", "--mhat-scale", "0.5"])
+    assert a.mhat_scale == b.mhat_scale == "0.5"  # --alpha: the old name of the same flag
+    # ur5's M(q)^-1 M̂ spans [0.39, 7.6]: no alpha meets both sides with margin 0.1
+    for argv in (["simulate", "ur5", "--mhat-scale", "tde_safe", "--duration", "0.01",
+                  "--out", str(tmp_path / "s"), "--no-plots"],
+                 ["analyze", "ur5", "--controller", "tddob", "--mhat-scale", "tde_safe"]):
+        assert main(argv) == 2
+        err = capsys.readouterr().err
+        assert err.startswith("tddob: error: --mhat-scale: tde_safe: no scale alpha"), err
+        assert "tde_safe_upper bounds only the upper side" in err and "side=" not in err, err
+    assert main(["analyze", "ur5", "--controller", "tddob", "--mhat-scale", "tde_safe_upper",
+                 "--json"]) == 0
+    capsys.readouterr()

@@ -123,7 +123,7 @@ def test_pinocchio_alone_would_silently_drop_an_unparsable_mass():
     ("joint_no_movable_all_fixed.urdf", E.NoMovableJointError),
     ("joint_floating_root.urdf", E.FloatingBaseError),
     ("joint_planar_root.urdf", E.FloatingBaseError),
-    ("joint_mimic.urdf", E.MimicJointError),
+    ("joint_mimic_below.urdf", E.MimicJointError),
     ("singular_massless_tip.urdf", E.SingularMassMatrixError),
     ("singular_point_mass_on_axis.urdf", E.SingularMassMatrixError),
     ("mass_nan.urdf", E.InertialError),
@@ -307,8 +307,9 @@ def test_no_file_outside_the_corpus_is_opened_at_the_os_level(tmp_path):
     """strace sees C-level opens too (libxml2, urdfdom); after a marker none may leave."""
     script = tmp_path / "run.py"
     script.write_text(textwrap.dedent(f"""
-        import json, os
+        import json, os, warnings
         from pathlib import Path
+        warnings.simplefilter("ignore")  # showing a warning reads this script's source
         import lxml.etree, pinocchio, numpy, tddob.errors as E
         from tddob.model.robot import Robot
         corpus = Path({str(CORPUS)!r})

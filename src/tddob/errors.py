@@ -112,5 +112,7 @@ class SimulationError(TddobError, RuntimeError):
 def closest_first(name: str, choices: Iterable[str]) -> list[str]:
     """Return ``choices`` sorted with the closest matches to ``name`` first."""
     choices = list(choices)
+    if not choices:  # difflib refuses n = 0
+        return []
     close = difflib.get_close_matches(name, choices, n=len(choices), cutoff=0.0)
     return close + [c for c in choices if c not in close]

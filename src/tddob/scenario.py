@@ -339,7 +339,8 @@ _mhats: dict[str, np.ndarray] = {}
 
 def mhat_of(robot: Any, mhat: Any, scale: Any, *, cache: bool = False) -> np.ndarray:
     """M̂ = scale · (extractor ``mhat`` of ``robot``, or the user's matrix); ``scale`` a
-    number > 0 or ``"tde_safe"`` (:func:`tddob.model.inertia.tde_safe`, margin 0.1, side both)."""
+    number > 0, ``"tde_safe"`` (:func:`tddob.model.inertia.tde_safe`, margin 0.1, side both)
+    or ``"tde_safe_upper"`` (the same, bounding only the upper side)."""
     from tddob.model import inertia
 
     key = canonical_json([robot.name, robot.variant, robot.locked_joints, mhat, scale])
@@ -347,10 +348,16 @@ def mhat_of(robot: Any, mhat: Any, scale: Any, *, cache: bool = False) -> np.nda
         return _mhats[key]
     M = inertia.extract(mhat, robot) if isinstance(mhat, str) else \
         inertia.user_matrix(mhat, robot.nv)
-    if scale == "tde_safe":
-        alpha = inertia.tde_safe(robot, M)
+    if scale in ("tde_safe", "tde_safe_upper"):
+        try:
+            alpha = inertia.tde_safe(robot, M, side="both" if scale == "tde_safe" else "upper")
+        except ConfigError as e:  # inertia's words (margin, side=) are not this key's
+            why = str(e).removeprefix("margin: ").removesuffix("; or use side='upper')")
+            hint = "; tde_safe_upper bounds only the upper side)" if scale == "tde_safe" else ")"
+            raise ConfigError(f"mhat_scale: {scale}: {why}{hint}") from e
     elif isinstance(scale, str):
-        raise ConfigError(f"mhat_scale: expected a number > 0 or \"tde_safe\", got {scale!r}")
+        raise ConfigError(f"mhat_scale: expected a number > 0, \"tde_safe\" or "
+                          f"\"tde_safe_upper\", got {scale!r}")
     else:
         alpha = scale
     M = inertia.scaled(M, alpha)
@@ -443,7 +450,7 @@ class Scenario:
         controller: a registry name (``tddob controllers``); params: its parameters.
         Kp, Kd: [1/s^2], [1/s], scalar or per joint.
         mhat: an extractor name (``tddob.model.inertia.EXTRACTORS``) or an (nv, nv) matrix.
-        mhat_scale: a number > 0 or ``"tde_safe"``.
+        mhat_scale: a number > 0, ``"tde_safe"`` or ``"tde_safe_upper"``.
         controller_tau_limit: the controller's own |tau| bound [N m] (None: none).
         friction: None or ``{Fc, Fv, smooth_velocity}`` (``"paper"``: Fc = 5, Fv = 3).
         payload: None or ``{mass, frame, com}`` (a number: kg at the last frame).

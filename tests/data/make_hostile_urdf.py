@@ -175,8 +175,22 @@ def cases() -> dict[str, tuple[str | bytes, str | None, str, list[str]]]:
         "FloatingBaseError", "j1")
     add("joint_floating_mid_chain", arm(j2={"jtype": "floating", "limit": None}),
         "FloatingBaseError", "j2")
-    add("joint_mimic", arm(j2={"extra": '<mimic joint="j1" multiplier="-1"/>'}),
-        "MimicJointError", "j2")
+    add("joint_mimic", arm(j2={"extra": '<mimic joint="j1" multiplier="-1"/>'}), None)
+    add("joint_mimic_below", arm(j1={"extra": '<mimic joint="j2"/>'}), "MimicJointError",
+        "lies below it")
+    add("joint_mimic_chain", arm(j2={"extra": '<mimic joint="j1"/>'}).replace(
+        '<link name="tool">', '<link name="tool">' + inertial()).replace(
+        'type="fixed"><parent link="l2"/>', 'type="revolute"><parent link="l2"/>').replace(
+        '<child link="tool"/><origin xyz="0 0 0.2" rpy="0 0 0"/></joint>',
+        '<child link="tool"/><origin xyz="0 0 0.2" rpy="0 0 0"/><axis xyz="0 1 0"/>'
+        f'<limit {LIMIT}/><mimic joint="j2"/></joint>'), "MimicJointError", "a chain of mimics")
+    add("joint_mimic_size", arm(j2={"jtype": "continuous", "limit": None,
+                                    "extra": '<mimic joint="j1"/>'}), "MimicJointError",
+        "differ in size")
+    add("ok_dummy_inertia_on_fixed_root", arm().replace(
+        '<link name="base">', '<link name="base"><inertial><mass value="1e-6"/><inertia '
+        'ixx="1e-6" ixy="1e-6" ixz="1e-6" iyy="1e-6" iyz="1e-6" izz="1e-6"/></inertial>', 1),
+        None)
     add("joint_mimic_missing_target", arm(j2={"extra": '<mimic joint="nope"/>'}),
         "MimicJointError", "j2")
     add("joint_no_movable_single_link", robot(link("base")), "NoMovableJointError", "<robot>")
@@ -421,9 +435,9 @@ def mutations(seed: int = 14, per_category: int = 26) -> dict[str, tuple[str, by
             elif cat == "mimic_loop":
                 m1 = '<mimic joint="j2" multiplier="1" offset="0"/>'
                 m2 = '<mimic joint="j1" multiplier="-1" offset="0"/>'
-                pick = k % 3
-                text = arm(j1={"extra": m1} if pick != 1 else None,
-                           j2={"extra": m2} if pick != 0 else None)
+                # j1 mimics j2, below it (and j2 mimics j1 back every other file); j2
+                # alone mimicking j1 is a valid mimic joint now
+                text = arm(j1={"extra": m1}, j2={"extra": m2} if k % 2 else None)
             elif cat == "delete_element":
                 tags = re.findall(r"<(origin|axis|limit|mass|inertia|inertial|parent|child)\b",
                                   base)

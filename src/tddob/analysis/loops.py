@@ -132,13 +132,14 @@ def gravity_stiffness(robot: Robot, q: Any, *, method: str = "analytic",
     """dG/dq at joint coordinates q (nv,): (nv, nv) [N m/rad].
 
     ``method="analytic"`` uses ``pinocchio.computeGeneralizedGravityDerivatives``;
-    ``"fd"`` central finite differences of ``robot.gravity`` (the two are tested equal).
+    ``"fd"`` central finite differences of ``robot.gravity`` (the two are tested equal;
+    an arm with mimic joints takes ``"fd"``: Pinocchio's derivatives have no mimic joint).
     """
     import pinocchio as pin
 
     theta = val.finite_array("q", q, (robot.nv,))
     method = val.choice("method", method, ("analytic", "fd"))
-    if method == "analytic":
+    if method == "analytic" and not len(robot.model.mimicking_joints):
         qc = robot.configuration(theta)
         data = robot.model.createData()
         return np.array(pin.computeGeneralizedGravityDerivatives(robot.model, data, qc))

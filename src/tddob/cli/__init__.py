@@ -17,7 +17,9 @@ import argparse
 import importlib
 import json
 import pkgutil
+import re
 import sys
+import warnings
 from collections.abc import Sequence
 from typing import Any, NoReturn
 
@@ -25,7 +27,7 @@ from tddob import __version__
 from tddob.errors import TddobError
 
 __all__ = ["main", "build_parser", "emit_json", "HelpFormatter", "add_robot_arguments",
-           "robot_from_args"]
+           "robot_from_args", "locks_from_args", "loader_flags"]
 
 
 class _Parser(argparse.ArgumentParser):
@@ -56,19 +58,55 @@ def add_robot_arguments(p: argparse.ArgumentParser, *, positional: bool = True,
         p.add_argument(name, help=helptext)
     p.add_argument("--package-dir", action="append", default=None, metavar="DIR",
                    help="a folder that package:// mesh paths resolve against (repeatable)")
-    p.add_argument("--lock", action="append", default=None, metavar="JOINT",
-                   help="lock a joint at its neutral value (repeatable; added to a catalog "
-                        "arm's own locks)")
+    p.add_argument("--lock", action="append", default=None, metavar="JOINT[=POS]",
+                   help="lock a joint at its neutral value, or at POS (rad or m) (repeatable; "
+                        "added to a catalog arm's own locks)")
+    p.add_argument("--tip", default=None, metavar="LINK",
+                   help="the arm ends at this link: lock every joint off the chain from the "
+                        "root to it (at neutral, or where --lock J=POS says)")
+
+
+#: the loader's parameter names -> the CLI flags that set them (in messages)
+_LOADER_FLAGS = ((re.compile(r"\blocked_joints\b"), "--lock"),
+                 (re.compile(r"\bpackage_dirs\b"), "--package-dir"),
+                 (re.compile(r"^tip:"), "--tip:"))
+
+
+def loader_flags(e: TddobError) -> TddobError:
+    """The same error with the loader's parameter names spelled as the CLI's flags
+    (``--lock``, not ``locked_joints``)."""
+    text = str(e)
+    for pattern, flag in _LOADER_FLAGS:
+        text = pattern.sub(flag, text)
+    if text == str(e):
+        return e
+    try:
+        return type(e)(text)
+    except TypeError:  # pragma: no cover - every class of the tree takes one message
+        return e
 
 
 def robot_from_args(args: argparse.Namespace, spec: str | None = None) -> Any:
     """:func:`tddob.model.load.load_robot` of ``spec`` (default ``args.robot``) with the
-    command's ``--package-dir`` and ``--lock``."""
+    command's ``--package-dir``, ``--lock`` and ``--tip`` (errors name those flags)."""
     from tddob.model.load import load_robot
 
-    return load_robot(args.robot if spec is None else spec,
-                      package_dirs=getattr(args, "package_dir", None),
-                      locked_joints=getattr(args, "lock", None))
+    try:
+        return load_robot(args.robot if spec is None else spec,
+                          package_dirs=getattr(args, "package_dir", None),
+                          locked_joints=getattr(args, "lock", None),
+                          tip=getattr(args, "tip", None))
+    except TddobError as e:
+        raise loader_flags(e) from e
+
+
+def locks_from_args(args: argparse.Namespace) -> list[str]:
+    """``--lock`` with the joints ``--tip`` locks spelled out (what a Scenario records)."""
+    if getattr(args, "tip", None) is None:
+        return list(getattr(args, "lock", None) or [])
+    from tddob.model.load import robot_source
+
+    return list(robot_source(robot_from_args(args))["locked_joints"])
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -96,7 +134,21 @@ def emit_json(obj: Any) -> None:
     print(json.dumps(json_ready(obj), indent=2))
 
 
+def _one_line_warning(message: Warning | str, category: type[Warning], filename: str,
+                      lineno: int, line: str | None = None) -> str:
+    return f"tddob: warning: {_one_line(Exception(str(message)))}\n"
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    saved = warnings.formatwarning
+    warnings.formatwarning = _one_line_warning  # the CLI's warnings are one line too
+    try:
+        return _main(argv)
+    finally:
+        warnings.formatwarning = saved
+
+
+def _main(argv: Sequence[str] | None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):

@@ -55,7 +55,9 @@ def register(sub: Any) -> None:
     p.add_argument("--T", type=float, nargs="+", default=None,
                    help="sampling time(s) [s] (default 1e-3; --paper: 1e-4 1e-3 5e-3)")
     p.add_argument("--mhat", default="constant_part", help="inertia extractor for M̂")
-    p.add_argument("--alpha", type=float, default=1.0, help="scale of M̂")
+    p.add_argument("--mhat-scale", "--alpha", dest="mhat_scale", default="1",
+                   help="alpha in alpha M̂, as simulate's: a number > 0, tde_safe or "
+                        "tde_safe_upper (--alpha is its old name) (default: 1)")
     p.add_argument("--q", type=float, nargs="+", default=None,
                    help="configuration (joint coordinates) to linearise about "
                         "(default: the paper's goal on two_link, else neutral)")
@@ -131,7 +133,7 @@ def _paper_only_refusals(args: argparse.Namespace) -> None:
     given = [flag for flag, on in (
         ("--param", bool(args.param)), ("--map", bool(args.map)),
         ("--range", bool(args.range)), ("--q", args.q is not None),
-        ("--mhat", args.mhat != "constant_part"), ("--alpha", args.alpha != 1.0),
+        ("--mhat", args.mhat != "constant_part"), ("--mhat-scale", args.mhat_scale != "1"),
         ("--m", args.m is not None), ("--b", args.b is not None),
         ("--mhat-scalar", args.mhat_scalar is not None),
         ("--viscous", len(args.viscous) > 1)) if on]
@@ -241,6 +243,9 @@ def run(args: argparse.Namespace) -> int:
         if args.controller is None:
             return _finish(report, out_dir, args)
 
+    from tddob import _validate as val
+    from tddob.cli.simulate import mhat_scale
+
     name = args.controller or "pd"
     Ts = args.T or [1e-3]
     grav = args.gravity or "compensated"
@@ -249,16 +254,27 @@ def run(args: argparse.Namespace) -> int:
             raise ConfigError("--m/--mhat-scalar: the scalar form needs --m and --mhat-scalar "
                               "(or give a ROBOT)")
         plant = LinearPlant.scalar(args.m, args.b if args.b is not None else 0.0)
-        Mhat: Any = np.array([[args.alpha * args.mhat_scalar]])
+        alpha = mhat_scale(args.mhat_scale)
+        if isinstance(alpha, str):
+            raise ConfigError(f"--mhat-scale: {alpha} needs a ROBOT (its M(q) over the "
+                              "workspace); the scalar form takes a number")
+        Mhat: Any = np.array([[val.positive_scalar("--mhat-scale", alpha) * args.mhat_scalar]])
         joint_names: list[str] | None = None
     else:
         from tddob.cli import robot_from_args
-        from tddob.model import inertia
+        from tddob.cli.simulate import flag_names
+        from tddob.scenario import mhat_of
         robot = robot_from_args(args)
         q: Any = args.q if args.q is not None else default_configuration(robot)
         visc = _vec(args.viscous) if args.b is None else args.b
         plant = LinearPlant.from_robot(robot, q, viscous=visc, gravity=grav)
-        Mhat = args.alpha * inertia.extract(args.mhat, robot)
+        alpha = mhat_scale(args.mhat_scale)
+        if not isinstance(alpha, str):
+            val.positive_scalar("--mhat-scale", alpha)
+        try:
+            Mhat = mhat_of(robot, args.mhat, alpha)
+        except ConfigError as e:
+            raise flag_names(e) from e
         joint_names = list(robot.joint_names)
     if name in ("ct", "stddob_exact"):
         Mhat = None

@@ -53,12 +53,14 @@ def register(sub: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from tddob.cli import emit_json
+    from tddob.cli import emit_json, locks_from_args
     from tddob.compare import compare_many
     from tddob.model import catalog
 
     if args.all == (args.robot is not None):
         raise ConfigError("robot: give one ROBOT or --all (not both, not neither)")
+    if args.all and args.tip is not None:
+        raise ConfigError("--tip: names a link of one arm, not of --all's")
     names = catalog.robot_names() if args.all else [args.robot]
     base = Path(args.out) if args.out else Path("out") / "compare"
     out = compare_many(names, out=base, per_arm_folders=args.all or not args.out,
@@ -68,7 +70,7 @@ def run(args: argparse.Namespace) -> int:
                        moves=args.moves, gains=args.gains, extractor=args.mhat,
                        payload=args.payload, friction=args.friction, seed=args.seed,
                        check_reference=args.check_reference, package_dirs=args.package_dir,
-                       locked_joints=args.lock)
+                       locked_joints=locks_from_args(args))
     if args.json:
         emit_json(out)
     return 0

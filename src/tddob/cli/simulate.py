@@ -13,7 +13,7 @@ import argparse
 import json
 from typing import Any
 
-from tddob.errors import ConfigError
+from tddob.errors import ConfigError, TddobError
 
 REFERENCES = ("step", "quintic", "trapezoidal", "sinusoid")
 
@@ -60,7 +60,8 @@ def add_scenario_arguments(p: Any, *, robot_optional: bool = False) -> list[str]
                    help="inertia extractor for M̂ (constant_part, neutral, workspace_mean, "
                         "diagonal)")
     g.add_argument("--mhat-scale", default=str(D["mhat_scale"]),
-                   help="alpha in alpha M̂: a number > 0, or tde_safe (inertia.tde_safe)")
+                   help="alpha in alpha M̂: a number > 0, tde_safe (inertia.tde_safe: the TDE "
+                        "condition with margin 0.1) or tde_safe_upper (its upper side only)")
     g.add_argument("--controller-tau-limit", type=float, nargs="+", default=None,
                    help="the controller's own |tau| bound [N m] (default: none)")
     g = p.add_argument_group("reference")
@@ -118,12 +119,16 @@ def add_scenario_arguments(p: Any, *, robot_optional: bool = False) -> list[str]
     g.add_argument("--substeps", type=_substeps, default=D["substeps"],
                    help="plant steps per period, or auto (the default: chosen for accuracy "
                         "from the closed loop's modes; the Result says which)")
-    g.add_argument("--integrator", choices=("euler", "rk4"), default=D["integrator"])
+    g.add_argument("--integrator", choices=("euler", "rk4"), default=D["integrator"],
+                   help="the plant's integrator over each substep (semi-implicit Euler or "
+                        "classical RK4)")
     g.add_argument("--loop", choices=("auto", "reference", "fused"), default=D["loop"],
                    help="the loop strategy: fused (a controller's LinearLaw), reference (the "
                         "readable protocol loop, the oracle) or auto (fused when it can)")
-    g.add_argument("--log-every", type=int, default=D["log_every"])
-    g.add_argument("--seed", type=int, default=D["seed"])
+    g.add_argument("--log-every", type=int, default=D["log_every"],
+                   help="log every n-th sampling instant (the run itself is unchanged)")
+    g.add_argument("--seed", type=int, default=D["seed"],
+                   help="seed of the sensor noise (the same seed gives the same run)")
     g.add_argument("--check-reference", choices=("error", "warn", "ignore"),
                    default=D["check_reference"],
                    help="a reference outside the joint position / velocity limits: refuse it "
@@ -197,6 +202,7 @@ def _one(values: list[float] | None) -> Any:
 
 def scenario_of(args: argparse.Namespace) -> Any:
     """The :class:`~tddob.scenario.Scenario` the flags describe."""
+    from tddob.cli import locks_from_args
     from tddob.controllers import CONTROLLERS
     from tddob.scenario import Scenario
 
@@ -216,10 +222,10 @@ def scenario_of(args: argparse.Namespace) -> Any:
         dist = {"kind": "step", "value": _one(args.disturbance_step), "t0": args.disturbance_t0}
     return Scenario.from_dict({
         "robot": args.robot, "package_dirs": args.package_dir or [],
-        "locked_joints": args.lock or [], "controller": args.controller,
+        "locked_joints": locks_from_args(args), "controller": args.controller,
         "params": _parse_params(args.param, dict(info.params) if info else {}),
         "Kp": _one(args.Kp), "Kd": _one(args.Kd), "mhat": args.mhat,
-        "mhat_scale": _mhat_scale(args.mhat_scale),
+        "mhat_scale": mhat_scale(args.mhat_scale),
         "controller_tau_limit": _one(args.controller_tau_limit),
         "reference": _reference(args), "friction": friction, "noise": noise,
         "disturbance": dist, "tau_limit": _tau_limit(args.tau_limit), "T": args.T,
@@ -230,14 +236,15 @@ def scenario_of(args: argparse.Namespace) -> Any:
         "missed_cycles": args.missed_cycles})
 
 
-def _mhat_scale(text: str) -> Any:
-    if text == "tde_safe":
+def mhat_scale(text: str) -> Any:
+    """``--mhat-scale``: a number, ``tde_safe`` or ``tde_safe_upper`` (simulate, analyze)."""
+    if text in ("tde_safe", "tde_safe_upper"):
         return text
     try:
         return float(text)
     except ValueError:
-        raise ConfigError(f"--mhat-scale: expected a number > 0 or 'tde_safe', got "
-                          f"{text!r}") from None
+        raise ConfigError(f"--mhat-scale: expected a number > 0, 'tde_safe' or "
+                          f"'tde_safe_upper', got {text!r}") from None
 
 
 #: a scenario key in an error message -> the flag that set it
@@ -252,12 +259,16 @@ _FLAGS = {"reference.q_start": "--q-start", "reference.q_goal": "--q-goal",
 
 
 def flag_names(e: Exception) -> Exception:
-    """The same error with a scenario key at its start spelled as the CLI flag."""
+    """The same error with a scenario key at its start spelled as the CLI flag (and the
+    loader's words as its flags: :func:`tddob.cli.loader_flags`)."""
+    from tddob.cli import loader_flags
+
     text = str(e)
     for key, flag in _FLAGS.items():
         if text.startswith(key + ":") or text.startswith(key + " "):
-            return type(e)(flag + text[len(key):])
-    return e
+            e = type(e)(flag + text[len(key):])
+            break
+    return loader_flags(e) if isinstance(e, TddobError) else e
 
 
 def _check_numbers(args: argparse.Namespace) -> None:
@@ -287,7 +298,7 @@ def run(args: argparse.Namespace) -> int:
                                          and not args.json)
     try:
         result = scenario.run(progress=progress)
-    except ConfigError as e:
+    except TddobError as e:
         raise flag_names(e) from e
     files, rows = save_run(result, args.out, plots=not args.no_plots)
     conv = None

@@ -15,7 +15,7 @@ import zipfile
 from pathlib import Path
 from typing import Any
 
-from tddob.errors import ConfigError
+from tddob.errors import ConfigError, TddobError
 
 
 def register(sub: Any) -> None:
@@ -46,19 +46,27 @@ def run(args: argparse.Namespace) -> int:
     if out.is_dir():
         raise ConfigError(f"--out: {str(out)!r} is a folder; expected an HTML file path")
     target = Path(args.target)
-    if target.suffix == ".npz":
-        if not target.is_file():
-            raise ConfigError(f"target: no such Result file {str(target)!r}")
-        result = _load_result(target)
-        robot = _result_robot(args, _metadata(result))
-        pb = viz.animate(robot, result, fps=args.fps)
-        kind = "animation"
-    else:
-        from tddob.cli import robot_from_args
+    if target.suffix != ".npz" and _not_a_urdf(target):
+        raise ConfigError(f"target: {str(target)!r} is neither a Result (.npz) nor a URDF "
+                          "(.urdf, or a file with a <robot> element) nor a catalog name")
+    try:
+        if target.suffix == ".npz":
+            if not target.is_file():
+                raise ConfigError(f"target: no such Result file {str(target)!r}")
+            result = _load_result(target)
+            robot = _result_robot(args, _metadata(result))
+            pb = viz.animate(robot, result, fps=args.fps)
+            kind = "animation"
+        else:
+            from tddob.cli import robot_from_args
 
-        robot = robot_from_args(args, args.target)
-        pb = viz.pose(robot)
-        kind = "pose"
+            robot = robot_from_args(args, args.target)
+            pb = viz.pose(robot)
+            kind = "pose"
+    except TddobError as e:  # a mesh the URDF's packages lack: name --package-dir
+        from tddob.cli import loader_flags
+
+        raise loader_flags(e) from e
     path = pb.save_html(args.out)
     info = {"kind": kind, "out": str(path), "bytes": path.stat().st_size, **pb.summary()}
     if args.json:
@@ -67,6 +75,23 @@ def run(args: argparse.Namespace) -> int:
         print(f"wrote {path} ({info['bytes'] / 1e6:.1f} MB): {kind} of {pb.robot_name}, "
               f"{pb.n_frames} frame(s), {info['n_triangles']} triangles")
     return 0
+
+
+def _not_a_urdf(target: Path) -> bool:
+    """True for an existing file that is no URDF: not .urdf/.xml and no ``<robot`` in its
+    first 64 kB (an HTML page, a CSV, ...)."""
+    from tddob.model import catalog
+
+    if str(target) in catalog.CATALOG or target.suffix.lower() in (".urdf", ".xml"):
+        return False
+    try:
+        if not target.is_file():
+            return False
+        with open(target, "rb") as f:
+            head = f.read(64 * 1024)
+    except OSError:
+        return False
+    return b"<robot" not in head
 
 
 def _result_robot(args: argparse.Namespace, meta: dict[str, Any]) -> Any:

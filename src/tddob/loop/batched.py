@@ -70,6 +70,7 @@ from tddob.loop.contract import (
     spec_dict,
 )
 from tddob.loop.fused import law_of
+from tddob.model.robot import forward_dynamics_function
 from tddob.plant import Plant, sign_or_tanh
 from tddob.references import Reference, new_sample
 from tddob.result import Result, package_versions
@@ -184,7 +185,7 @@ def _per_arm(name: str, value: Any, B: int | None, kind: type | tuple[type, ...]
 class _Group:
     """One model group: its ModelPool and the arm indices (a slice when contiguous)."""
 
-    __slots__ = ("model", "pool", "idx", "sl", "data")
+    __slots__ = ("model", "pool", "idx", "sl", "data", "fd")
 
     def __init__(self, model: Any, idx: list[int], threads: int) -> None:
         self.model = model
@@ -193,13 +194,18 @@ class _Group:
         contiguous = idx == list(range(idx[0], idx[0] + len(idx)))
         self.sl = slice(idx[0], idx[0] + len(idx)) if contiguous else None
         self.data = model.createData()
+        fd = forward_dynamics_function(model)
+        self.fd = None if fd is pin.aba else fd  # mimic joints: no ABA in Pinocchio
 
 
 def _aba_all(groups: list[_Group], threads: int, Q: np.ndarray, V: np.ndarray, U: np.ndarray,
              A: np.ndarray) -> None:
     """A = ABA(Q, V, U) for every arm, one ``abaInParallel`` per model group."""
     for g in groups:
-        if g.sl is not None:
+        if g.fd is not None:  # arm by arm: CRBA and a solve
+            for b in g.idx:
+                A[b] = g.fd(g.model, g.data, Q[b], V[b], U[b])
+        elif g.sl is not None:
             s = g.sl
             pin.abaInParallel(threads, g.pool, Q[s].T, V[s].T, U[s].T, A[s].T)
         else:

@@ -59,6 +59,7 @@ import pinocchio as pin
 from tddob.loop.config import LoopConfig
 from tddob.loop.outcome import assess, joint_units, velocity_violations
 from tddob.model.load import robot_source
+from tddob.model.robot import forward_dynamics_function
 from tddob.result import Result, package_versions
 
 __all__ = ["Arm", "Log", "LOG_FIELDS", "solve_ideal_loop", "divergence", "finish",
@@ -191,6 +192,8 @@ class Arm:
         robot = plant.robot
         self.model = robot.model
         self.data = self.model.createData()  # our own: robot.data may be in use elsewhere
+        # pin.aba, or CRBA + a solve where the model has mimic joints (ABA has none)
+        self.fd = forward_dynamics_function(self.model)
         self.nq, self.nv = robot.nq, robot.nv
         self.vector_space = self.nq == self.nv
         self.q_neutral = pin.neutral(self.model)
@@ -254,7 +257,7 @@ class Arm:
         u = self._u
         np.subtract(tau, f, out=u)
         u += d
-        return pin.aba(self.model, self.data, self.config(theta), v, u)
+        return self.fd(self.model, self.data, self.config(theta), v, u)
 
     def accel(self, theta: np.ndarray, v: np.ndarray, tau: np.ndarray, t: float) -> np.ndarray:
         """ABA(q, v, tau - f(v) + d(t)) (forces evaluated into scratch)."""

@@ -25,7 +25,6 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-import pinocchio as pin
 
 from tddob.controllers.linear import SIGNALS, LinearLaw
 from tddob.loop.config import LoopConfig
@@ -225,7 +224,7 @@ def _chunk_inputs(ch: _Chunk, reference: Any, arm: Arm, ts: np.ndarray, r: int) 
 
 def _fast_steps(ch: _Chunk, r: int, arm: Arm, g: dict[str, Any]) -> None:
     """The tight loop: g(v), one product for [F TC TA DH UA X+], ABA, the Euler product."""
-    model, data, aba, put = arm.model, arm.data, pin.aba, np.positive
+    model, data, aba, put = arm.model, arm.data, arm.fd, np.positive
     rows = ch.fast_rows
     ctrl, euler = g["G"].dot, g["P"].dot
     fk = arm.fric
@@ -256,7 +255,7 @@ def _steps(ch: _Chunk, r: int, k0: int, ts: np.ndarray, arm: Arm, g: dict[str, A
            law: LinearLaw, sensors: Any, G: Any, merged: bool, lim_c: Any) -> np.ndarray:
     """The r instants of one chunk; returns where the ideal loop's torque was clipped."""
     model, data = arm.model, arm.data
-    aba, put = pin.aba, np.positive
+    aba, put = arm.fd, np.positive
     fk = arm.fric
     # the hard sign is one ufunc call (np.sign(v, out)): skip the kernel's method
     nonlinear = (None if fk is None else np.sign if fk.plain and fk.smooth is None

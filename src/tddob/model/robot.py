@@ -11,7 +11,7 @@ nv = 1; :meth:`Robot.coordinates` / :meth:`Robot.configuration` convert to and f
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -22,6 +22,7 @@ import pinocchio as pin
 from tddob import _validate as val
 from tddob.errors import (
     ConfigError,
+    MimicJointError,
     NoMovableJointError,
     SingularMassMatrixError,
     UnknownNameError,
@@ -34,11 +35,17 @@ from tddob.model.urdf_check import (
     UrdfSource,
     check_model,
     check_urdf,
+    package_search_dirs,
     pinocchio_call,
     read_urdf,
+    tip_locks,
 )
 
-__all__ = ["Robot", "Payload"]
+__all__ = ["Robot", "Payload", "forward_dynamics_function", "lock_spec"]
+
+#: locked joints: names (locked at neutral), or name -> position (joint coordinate; also
+#: written "name=position" in a list)
+Locks = Sequence[str] | Mapping[str, float]
 
 
 @dataclass(frozen=True)
@@ -77,69 +84,103 @@ class Robot:
         nq, nv: configuration and velocity dimensions.
         joint_names: (nv-ordered) names of the movable joints.
         source: the URDF text and its origin; package_dirs: where meshes resolve.
-        locked_joints: joints locked at their neutral value.
+        locked_joints: joints locked (at neutral, or at ``lock_positions``), including
+            the ones a ``tip`` locked and the followers of a locked mimicked joint.
+        lock_positions: the locked joints held elsewhere than neutral (name -> position).
+        mimic_joints: follower -> primary of the mimic joints (a follower has nv = 0: its
+            q is multiplier * q_primary + offset; it is no control input).
         variant: a short description of applied model variants ('' for the nominal arm).
     """
 
     def __init__(self, model: pin.Model, *, name: str, source: UrdfSource,
                  package_dirs: Sequence[str] = (), locked_joints: Sequence[str] = (),
-                 variant: str = "") -> None:
+                 variant: str = "", lock_positions: Mapping[str, float] | None = None) -> None:
         self.model = model
         self.data = model.createData()
         self.name = name
         self.source = source
         self.package_dirs = tuple(str(p) for p in package_dirs)
         self.locked_joints = tuple(locked_joints)
+        self.lock_positions = dict(lock_positions or {})
         self.variant = variant
+        self._fd = forward_dynamics_function(model)
         self._check_mass_matrix()
 
     # ------------------------------------------------------------------ loading
     @classmethod
     def from_urdf(cls, path_or_xml: str | Path, *, package_dirs: Sequence[str | Path] | None = None,
-                  locked_joints: Sequence[str] | None = None, name: str | None = None) -> Robot:
+                  locked_joints: Locks | None = None, tip: str | None = None,
+                  name: str | None = None) -> Robot:
         """Load and validate a fixed-base arm.
 
         Args:
             path_or_xml: a URDF file path, or the URDF text itself.
-            package_dirs: folders that ``package://`` mesh paths resolve against
-                (only needed for drawing; defaults to the URDF's folder).
-            locked_joints: joint names to lock at their neutral value (e.g. fingers).
+            package_dirs: folders that ``package://`` mesh paths resolve against (only
+                needed for drawing). Searched first; then, for each package the URDF
+                names, a folder of that name among the URDF's ancestors (or one holding
+                it with a ``package.xml``) and in ``ROS_PACKAGE_PATH``; without
+                package_dirs the URDF's folder is searched too.
+            locked_joints: joints to lock: names (at neutral), a mapping name ->
+                position, or "name=position" strings (positions are joint coordinates,
+                inside the joint's limits). Locking a mimicked joint locks its followers.
+            tip: a link; every movable joint not on the chain from the root to it is
+                locked (at neutral, or at its position in ``locked_joints``).
             name: the robot's name (defaults to the URDF's ``<robot name>``).
 
         Raises:
             URDFError: a subclass naming the file and the offending element.
-            UnknownNameError: a locked joint that does not exist.
+            UnknownNameError: a locked joint or a tip that does not exist.
         """
         source = read_urdf(path_or_xml)
-        locked = val.names("locked_joints", locked_joints, "joint names")
-        summary = check_urdf(source, locked, package_dirs=package_dirs)
+        names, positions = lock_spec(locked_joints)
+        if tip is not None:
+            names += tuple(j for j in tip_locks(source, tip) if j not in names)
+        search = package_search_dirs(source)
+        if package_dirs is None:
+            dirs = [str(source.path.parent)] if source.path is not None else []
+        else:
+            dirs = [str(p) for p in package_dirs]
+        dirs += [d for d in search if d not in dirs]
+        summary = check_urdf(source, names, package_dirs=dirs)
+        locked = names + tuple(j for j in summary.locked if j not in names)
+        mimic = bool(summary.mimics) or any(j not in names for j in summary.locked)
         try:
-            full, console = pinocchio_call(pin.buildModelFromXML, source.xml)
+            full, console = pinocchio_call(pin.buildModelFromXML, source.xml, mimic=mimic)
         except ParserFailure as e:
             if not isinstance(e.error, (ValueError, RuntimeError)):
                 raise e.error from None
-            raise URDFParseError(f"{source.label}: Pinocchio's parser refused it "
-                                 f"({e.reason()})") from e.error
+            err = MimicJointError if mimic else URDFParseError
+            why = (" (Pinocchio needs a mimicked joint before its followers in the tree)"
+                   if mimic else "")
+            raise err(f"{source.label}: Pinocchio's parser refused it ({e.reason()}){why}"
+                      ) from e.error
         check_model(full, source, summary, console=console)
         _set_armature(full, source.xml, source.label)
-        model = _lock(full, locked, source.label)
-        if package_dirs is None:
-            package_dirs = [str(source.path.parent)] if source.path is not None else []
+        model = _lock(full, locked, source.label, positions, summary.mimics)
         return cls(model, name=name or full.name or "robot", source=source,
-                   package_dirs=[str(p) for p in package_dirs], locked_joints=locked)
+                   package_dirs=dirs, locked_joints=locked, lock_positions=positions)
 
     @classmethod
-    def from_name(cls, name: str, *, locked_joints: Sequence[str] | None = None) -> Robot:
-        """Load a robot by catalog name (``tddob robots`` lists them)."""
+    def from_name(cls, name: str, *, locked_joints: Locks | None = None,
+                  tip: str | None = None) -> Robot:
+        """Load a robot by catalog name (``tddob robots`` lists them).
+
+        ``locked_joints`` are added to the catalog arm's own locks (the Panda's fingers
+        stay locked when you lock one more joint), as :func:`tddob.model.load.load_robot`
+        and the CLI's ``--lock`` do; ``tip`` locks every joint off the chain to that link.
+        """
         from tddob.model import catalog
 
         if not isinstance(name, str):
             raise ConfigError(f"name: expected a robot name (str), got {type(name).__name__}")
         e = catalog.entry(name)
-        locked = e.locked_joints if locked_joints is None else val.names(
-            "locked_joints", locked_joints, "joint names")
-        return cls.from_urdf(e.path(), package_dirs=e.package_dirs(), locked_joints=locked,
-                             name=e.name)
+        names, positions = lock_spec(locked_joints)
+        own = tuple(j for j in e.locked_joints if j not in names)
+        locks: dict[str, float | None] = {j: None for j in own}
+        locks.update({j: positions.get(j) for j in names})
+        spec = [j if p is None else f"{j}={p!r}" for j, p in locks.items()]
+        return cls.from_urdf(e.path(), package_dirs=e.package_dirs(), locked_joints=spec,
+                             tip=tip, name=e.name)
 
     # --------------------------------------------------------------- structure
     @property
@@ -152,7 +193,16 @@ class Robot:
 
     @property
     def joint_names(self) -> list[str]:
-        return [self.model.names[j] for j in range(1, self.model.njoints)]
+        """The movable joints, nv order (a mimic joint's follower, nv = 0, is not one)."""
+        return [self.model.names[j] for j in range(1, self.model.njoints)
+                if self.model.joints[j].nv > 0]
+
+    @property
+    def mimic_joints(self) -> dict[str, str]:
+        """Follower -> primary of each mimic joint of the model."""
+        m = self.model
+        return {m.names[f]: m.names[p] for f, p in zip(m.mimicking_joints, m.mimicked_joints,
+                                                       strict=True)}
 
     @property
     def frame_names(self) -> list[str]:
@@ -243,9 +293,10 @@ class Robot:
         return pin.computeGeneralizedGravity(self.model, self.data, self._q(q)).copy()
 
     def forward_dynamics(self, q: Any, v: Any, tau: Any) -> np.ndarray:
-        """q̈ = M(q)^-1 (tau - h(q, v)), (nv,), by ABA."""
-        return pin.aba(self.model, self.data, self._q(q), self._v(v, "v"),
-                       self._v(tau, "tau")).copy()
+        """q̈ = M(q)^-1 (tau - h(q, v)), (nv,), by ABA (CRBA and a linear solve for a
+        model with mimic joints: Pinocchio's ABA has none)."""
+        return np.array(self._fd(self.model, self.data, self._q(q), self._v(v, "v"),
+                                 self._v(tau, "tau")))
 
     def inverse_dynamics(self, q: Any, v: Any, a: Any) -> np.ndarray:
         """tau = M(q) a + h(q, v), (nv,), by RNEA."""
@@ -277,22 +328,28 @@ class Robot:
         model.inertias[f.parentJoint] = model.inertias[f.parentJoint] + f.placement.act(body)
         tag = f"payload {mass:g} kg at {frame}"
         return Robot(model, name=self.name, source=self.source, package_dirs=self.package_dirs,
-                     locked_joints=self.locked_joints, variant=_join(self.variant, tag))
+                     locked_joints=self.locked_joints, variant=_join(self.variant, tag),
+                     lock_positions=self.lock_positions)
 
     def with_scaled_inertia(self, scale: Any) -> Robot:
         """A new Robot whose link masses and inertias are scaled (scalar or per joint).
 
-        Body i (the one moved by joint i) gets mass and rotational inertia times
-        ``scale[i]``, its COM unchanged; edited in the Pinocchio model.
+        Body i (the one moved by joint i of :attr:`joint_names`) gets mass and rotational
+        inertia times ``scale[i]``, its COM unchanged (a mimic follower's body takes its
+        primary's); edited in the Pinocchio model.
         """
-        s = val.joint_vector("scale", scale, self.model.njoints - 1, minimum=0.0, strict=True)
+        s = val.joint_vector("scale", scale, self.nv, minimum=0.0, strict=True)
         model = pin.Model(self.model)
-        for j in range(1, model.njoints):
+        of_joint = dict(zip(self.joint_names, s, strict=True))
+        primary = self.mimic_joints
+        for j in range(1, model.njoints):  # a follower's body takes its primary's scale
+            k = of_joint[primary.get(model.names[j], model.names[j])]
             Y = model.inertias[j]
-            model.inertias[j] = pin.Inertia(Y.mass * s[j - 1], Y.lever, Y.inertia * s[j - 1])
+            model.inertias[j] = pin.Inertia(Y.mass * k, Y.lever, Y.inertia * k)
         tag = f"inertia x{s[0]:g}" if np.all(s == s[0]) else f"inertia x{np.round(s, 3).tolist()}"
         return Robot(model, name=self.name, source=self.source, package_dirs=self.package_dirs,
-                     locked_joints=self.locked_joints, variant=_join(self.variant, tag))
+                     locked_joints=self.locked_joints, variant=_join(self.variant, tag),
+                     lock_positions=self.lock_positions)
 
     # ------------------------------------------------------------------ helpers
     def describe(self) -> dict[str, Any]:
@@ -305,6 +362,7 @@ class Robot:
         return {
             "name": self.name, "variant": self.variant, "nq": self.nq, "nv": self.nv,
             "joints": self.joint_names, "locked_joints": list(self.locked_joints),
+            "lock_positions": dict(self.lock_positions), "mimic_joints": self.mimic_joints,
             "position_lower": fin(lo), "position_upper": fin(hi),
             "velocity_limit": fin(self.velocity_limits), "effort_limit": fin(self.effort_limits),
             "continuous": self.continuous_mask.tolist(),
@@ -410,7 +468,56 @@ def _set_armature(model: pin.Model, xml: str, label: str) -> None:
     model.armature = arm
 
 
-def _lock(model: pin.Model, locked: Sequence[str], label: str) -> pin.Model:
+def lock_spec(locked_joints: Locks | None) -> tuple[tuple[str, ...], dict[str, float]]:
+    """(names, name -> position) of ``locked_joints``: names, a mapping name -> position,
+    or "name=position" strings."""
+    if isinstance(locked_joints, Mapping):
+        items = list(locked_joints.items())
+        names = val.names("locked_joints", [k for k, _ in items], "joint names")
+        return names, {k: _position(k, v) for k, v in items}
+    names = val.names("locked_joints", locked_joints, "joint names")
+    out: list[str] = []
+    positions: dict[str, float] = {}
+    for item in names:
+        joint, eq, value = item.partition("=")
+        if eq:
+            joint = joint.strip()
+            positions[joint] = _position(joint, value.strip(), item)
+        if joint not in out:
+            out.append(joint)
+    return tuple(out), positions
+
+
+def _position(joint: str, value: Any, item: str | None = None) -> float:
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        x = float("nan")
+    if not np.isfinite(x) or isinstance(value, bool):
+        got = repr(item) if item is not None else repr(value)
+        raise ConfigError(f"locked_joints: expected JOINT or JOINT=POSITION (a finite "
+                          f"number) for {joint!r}, got {got}"[:300])
+    return x
+
+
+def forward_dynamics_function(model: pin.Model) -> Callable[..., np.ndarray]:
+    """``fd(model, data, q, v, tau) -> q̈``: ``pin.aba``, or CRBA + RNEA and a linear
+    solve for a model with mimic joints (Pinocchio's ABA refuses them)."""
+    if len(model.mimicking_joints) == 0:
+        return pin.aba  # type: ignore[no-any-return]
+
+    def fd(model: pin.Model, data: pin.Data, q: np.ndarray, v: np.ndarray,
+           tau: np.ndarray) -> np.ndarray:
+        M = pin.crba(model, data, q)
+        M = np.triu(M) + np.triu(M, 1).T
+        return np.linalg.solve(M, tau - pin.nonLinearEffects(model, data, q, v))
+
+    return fd
+
+
+def _lock(model: pin.Model, locked: Sequence[str], label: str,
+          positions: Mapping[str, float] | None = None,
+          mimics: Mapping[str, str] | None = None) -> pin.Model:
     if not locked:
         return model
     ids = []
@@ -421,13 +528,32 @@ def _lock(model: pin.Model, locked: Sequence[str], label: str) -> pin.Model:
                 f"locked_joints: {label} has no joint {name!r}; joints (closest first): "
                 f"{', '.join(names)}")
         ids.append(model.getJointId(name))
-    if len(set(ids)) >= model.njoints - 1:
+    free = [model.names[j] for j in range(1, model.njoints)
+            if j not in ids and model.joints[j].nv > 0]
+    if not free:
         names = [model.names[j] for j in range(1, model.njoints)]
         raise NoMovableJointError(
             f"locked_joints: {label}: locking {list(locked)} leaves no movable joint "
             f"(the model has {len(names)}: {names[:8]})")
+    q_ref = pin.neutral(model)
+    lo, hi = model.lowerPositionLimit, model.upperPositionLimit
+    for name, p in (positions or {}).items():
+        if name not in locked:
+            continue
+        jm = model.joints[model.getJointId(name)]
+        if jm.nq == 0:
+            raise ConfigError(f"locked_joints: {name!r} mimics another joint: it has no "
+                              "position of its own (give its primary's)")
+        if jm.nq == 2:  # continuous: (cos, sin)
+            q_ref[jm.idx_q:jm.idx_q + 2] = np.cos(p), np.sin(p)
+            continue
+        a, b = float(lo[jm.idx_q]), float(hi[jm.idx_q])
+        if a < b and not (a <= p <= b):
+            raise ConfigError(f"locked_joints: {name!r} at {p!r} is outside its limits "
+                              f"[{a:g}, {b:g}]")
+        q_ref[jm.idx_q] = p
     try:
-        return pin.buildReducedModel(model, ids, pin.neutral(model))
+        return pin.buildReducedModel(model, ids, q_ref)
     except (ValueError, RuntimeError) as e:
         joints = {model.names[j] for j in range(1, model.njoints)}
         clash = sorted({f.name for f in model.frames

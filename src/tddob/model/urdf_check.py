@@ -34,9 +34,10 @@ import stat
 import sys
 import tempfile
 import threading
+import warnings
 from collections import Counter
 from collections.abc import Callable, Iterable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -75,7 +76,16 @@ __all__ = [
     "ParserFailure",
     "MOVABLE_TYPES",
     "JOINT_TYPES",
+    "UnphysicalInertiaWarning",
+    "PATH_CHARS",
+    "tip_locks",
+    "package_search_dirs",
 ]
+
+
+class UnphysicalInertiaWarning(UserWarning):
+    """A link fixed to the root has a non-physical inertia (e.g. a dummy ``1e-6`` tensor):
+    it never enters M(q), so it is only warned of."""
 
 #: a larger file is refused before it is read (the largest URDF example-robot-data
 #: ships is ~210 kB)
@@ -141,6 +151,10 @@ class UrdfSummary:
         movable_joints: names of the revolute/continuous/prismatic joints, file order.
         total_mass: sum of the links' masses [kg].
         meshes: the mesh and texture filenames, as written.
+        mimics: follower -> primary of every free mimic joint.
+        locked: the movable joints to lock (the ones asked for, and the followers of
+            a locked primary).
+        parents: child link -> (its parent joint, that joint's parent link).
     """
 
     name: str
@@ -148,6 +162,9 @@ class UrdfSummary:
     movable_joints: tuple[str, ...]
     total_mass: float
     meshes: tuple[str, ...]
+    mimics: dict[str, str] = field(default_factory=dict)
+    locked: tuple[str, ...] = ()
+    parents: dict[str, tuple[str, str]] = field(default_factory=dict)
 
 
 # --------------------------------------------------------------------------- helpers
@@ -158,9 +175,14 @@ def _short(text: Any, n: int = 60) -> str:
     return repr(s)
 
 
+#: messages show a path whole up to this many characters (Linux's PATH_MAX); only a
+#: hostile, longer one is cut
+PATH_CHARS = 4096
+
+
 def _label_of(path: Path) -> str:
     s = str(path)
-    return _short(s, 200)[1:-1] if (len(s) > 200 or not s.isprintable()) else s
+    return _short(s, PATH_CHARS)[1:-1] if (len(s) > PATH_CHARS or not s.isprintable()) else s
 
 
 def read_urdf(path_or_xml: str | bytes | os.PathLike[str]) -> UrdfSource:
@@ -354,7 +376,13 @@ class _Joint:
     locked: bool
 
 
-def _parse_inertial(ctx: _Ctx, lname: str, el: Any) -> tuple[float, np.ndarray]:
+def _parse_inertial(ctx: _Ctx, lname: str, el: Any) -> tuple[float, np.ndarray, str | None]:
+    """(mass, inertia about the COM, the message of a non-physical inertia or None).
+
+    A malformed or implausible inertial raises at once; a rotational inertia that is
+    not PSD or violates the triangle inequality is returned as a message, because it is
+    an error only on a link that moves (a fixed root's dummy inertia is only warned of).
+    """
     where = f"link {_short(lname)} <inertial>"
     origin = el.find("origin")
     if origin is not None:
@@ -384,15 +412,15 @@ def _parse_inertial(ctx: _Ctx, lname: str, el: Any) -> tuple[float, np.ndarray]:
     eig = np.linalg.eigvalsh(inertia)
     scale = max(float(np.max(np.abs(eig))), 1e-300)
     if eig[0] < -1e-12 * max(1.0, scale):
-        raise InertialError(ctx.at(
+        return mass, inertia, ctx.at(
             where + " <inertia>", "not positive semi-definite (eigenvalues "
-            f"{np.round(eig, 9).tolist()})"))
+            f"{np.round(eig, 9).tolist()})")
     # the principal moments of a physical rigid body satisfy the triangle inequality
     if eig[0] + eig[1] < eig[2] - 1e-9 * max(1.0, scale):
-        raise InertialError(ctx.at(
+        return mass, inertia, ctx.at(
             where + " <inertia>", "principal moments violate the triangle inequality "
-            f"{np.round(eig, 9).tolist()}"))
-    return mass, inertia
+            f"{np.round(eig, 9).tolist()}")
+    return mass, inertia, None
 
 
 def _parse_joint(ctx: _Ctx, el: Any, locked: set[str]) -> _Joint:
@@ -444,11 +472,8 @@ def _parse_joint(ctx: _Ctx, el: Any, locked: set[str]) -> _Joint:
             hi = _number(ctx, lw, "upper", _attr(lim, "upper"), URDFStructureError, 0.0)
             if jtype != "continuous" and lo > hi:
                 raise URDFStructureError(ctx.at(lw, f"lower={lo!r} > upper={hi!r}"))
-        if mimic is not None and name not in locked:
-            raise MimicJointError(ctx.at(
-                where, f"mimics {_short(mimic)}; mimic joints are not supported "
-                "(lock it with locked_joints or remove the <mimic> tag)"))
-    return _Joint(name, jtype, ends["parent"], ends["child"], mimic, name in locked)
+    return _Joint(name, jtype, ends["parent"], ends["child"], mimic if movable else None,
+                  name in locked)
 
 
 _GEOMETRY_ATTRS = {  # what urdfdom's parseGeometry requires of each shape
@@ -563,6 +588,7 @@ def check_urdf(source: UrdfSource, locked: Iterable[str] = (), *,
         raise URDFStructureError(ctx.at("<robot>", "no <link> element"))
 
     links: list[_Link] = []
+    unphysical: dict[str, str] = {}  # link -> why its inertia is not physical
     for el in link_els:
         name = _attr(el, "name")
         if not name:
@@ -572,7 +598,10 @@ def check_urdf(source: UrdfSource, locked: Iterable[str] = (), *,
         if inertial is None:
             links.append(_Link(name, 0.0, None))
         else:
-            links.append(_Link(name, *_parse_inertial(ctx, name, inertial)))
+            mass_, inertia_, why = _parse_inertial(ctx, name, inertial)
+            links.append(_Link(name, mass_, inertia_))
+            if why is not None:
+                unphysical.setdefault(name, why)
     joints = [_parse_joint(ctx, el, locked_set) for el in joint_els]
 
     dup = sorted(n for n, c in Counter(lk.name for lk in links).items() if c > 1)
@@ -619,6 +648,20 @@ def check_urdf(source: UrdfSource, locked: Iterable[str] = (), *,
             f"link {_short(stray[0])}", "lies on a kinematic cycle (not reachable from the "
             f"root {_short(roots[0])})"))
 
+    # ---- a non-physical inertia is refused on a link that moves; on the root and the
+    # links welded to it (fixed joints only) it never enters M(q): warned of, not refused
+    static = {roots[0]}
+    for lname in order[1:]:
+        weld = parent_joint[lname]
+        if weld.parent in static and weld.type == "fixed":
+            static.add(lname)
+    for lname, why in unphysical.items():
+        if lname not in static:
+            raise InertialError(why)
+    for why in unphysical.values():
+        warnings.warn(f"{why}: ignored, the link is fixed to the root and never moves",
+                      UnphysicalInertiaWarning, stacklevel=3)
+
     movable = [j for j in joints if j.type in MOVABLE_TYPES]
     if not movable:
         raise NoMovableJointError(ctx.at("<robot>", "no revolute, continuous or prismatic joint"))
@@ -626,15 +669,26 @@ def check_urdf(source: UrdfSource, locked: Iterable[str] = (), *,
         raise URDFStructureError(ctx.at(
             "<robot>", f"{len(movable)} movable joints, over the {MAX_DOF} limit"))
 
-    # ---- every free movable joint must move some mass (else M(q) is singular)
+    # ---- mimic joints: a follower of a locked joint is locked with it
+    followers = _check_mimics(ctx, movable, parent_joint, locked_set)
+    for j in movable:
+        if j.name in followers and not j.locked:
+            j.locked = True
+
+    # ---- every free movable joint must move some mass (else M(q) is singular); a
+    # joint that others mimic moves their subtrees too, a follower moves nothing itself
     mass = {lk.name: lk.mass for lk in links}
     subtree = dict(mass)
     for lname in reversed(order):
         pj = parent_joint.get(lname)
         if pj is not None:
             subtree[pj.parent] += subtree[lname]
+    moved = {j.name: subtree[j.child] for j in movable}
     for j in movable:
-        if not j.locked and subtree[j.child] <= 0.0:
+        if j.mimic is not None and not j.locked:
+            moved[j.mimic] += subtree[j.child]
+    for j in movable:
+        if not j.locked and j.mimic is None and moved[j.name] <= 0.0:
             raise SingularMassMatrixError(ctx.at(
                 f"joint {_short(j.name)}", f"moves no mass (the subtree from link "
                 f"{_short(j.child)} has no <inertial> mass): M(q) would be singular"))
@@ -655,7 +709,55 @@ def check_urdf(source: UrdfSource, locked: Iterable[str] = (), *,
         meshes.append(fname)
     return UrdfSummary(name=rname, links=tuple(lk.name for lk in links),
                        movable_joints=tuple(j.name for j in movable),
-                       total_mass=float(sum(mass.values())), meshes=tuple(meshes))
+                       total_mass=float(sum(mass.values())), meshes=tuple(meshes),
+                       mimics={j.name: j.mimic for j in movable
+                               if j.mimic is not None and not j.locked},
+                       locked=tuple(j.name for j in movable if j.locked),
+                       parents={lk: (pj.name, pj.parent) for lk, pj in parent_joint.items()})
+
+
+def _check_mimics(ctx: _Ctx, movable: list[_Joint], parent_joint: dict[str, _Joint],
+                  locked: set[str]) -> set[str]:
+    """Check each free movable joint's ``<mimic>``; return the followers of locked joints.
+
+    A follower (the joint that has the tag) takes q = multiplier * q_primary + offset and
+    is no control input; Pinocchio (``mimic=True``) needs its primary to be a movable joint
+    of the same configuration size that is not itself a follower and not below it.
+    """
+    by_name = {j.name: j for j in movable}
+    followers: set[str] = set()
+    for j in movable:
+        if j.mimic is None or j.name in locked:
+            continue
+        where = f"joint {_short(j.name)} <mimic>"
+        target = by_name.get(j.mimic)
+        if not j.mimic:
+            raise MimicJointError(ctx.at(where, "no joint attribute"))
+        if target is None:
+            raise MimicJointError(ctx.at(where, f"mimics {_short(j.mimic)}, which is not a "
+                                         "movable joint of the file"))
+        if target.name == j.name:
+            raise MimicJointError(ctx.at(where, "mimics itself"))
+        if target.mimic is not None and target.name not in locked:
+            raise MimicJointError(ctx.at(where, f"mimics {_short(target.name)}, which mimics "
+                                         f"{_short(target.mimic)} (a chain of mimics: make "
+                                         "both follow the first joint)"))
+        if (target.type == "continuous") != (j.type == "continuous"):
+            raise MimicJointError(ctx.at(where, f"a {j.type} joint cannot mimic the "
+                                         f"{target.type} joint {_short(target.name)} (their "
+                                         "configurations differ in size)"))
+        link: str | None = target.child
+        while link is not None:  # the primary must not lie below the follower
+            pj = parent_joint.get(link)
+            if pj is None:
+                break
+            if pj.name == j.name:
+                raise MimicJointError(ctx.at(where, f"mimics {_short(target.name)}, which "
+                                             "lies below it in the tree"))
+            link = pj.parent
+        if target.name in locked:
+            followers.add(j.name)
+    return followers
 
 
 def check_model(model: Any, source: UrdfSource, summary: UrdfSummary, *,
@@ -705,6 +807,84 @@ def check_model(model: Any, source: UrdfSource, summary: UrdfSummary, *,
             raise URDFStructureError(f"{label}: NaN in the built model's {what} limits")
 
 
+# --------------------------------------------------------------------------- the arm
+def tip_locks(source: UrdfSource, tip: str) -> list[str]:
+    """The movable joints not on the chain from the root link to link ``tip`` (file order).
+
+    Raises:
+        UnknownNameError: the URDF has no link ``tip`` (the links, closest first).
+        ConfigError: ``tip`` is not a string.
+    """
+    from tddob.errors import UnknownNameError, closest_first
+
+    if not isinstance(tip, str) or not tip:
+        raise ConfigError(f"tip: expected a link name, got {tip!r}"[:200])
+    root = _parse_xml(source)
+    links = [str(el.get("name")) for el in root.findall("link") if el.get("name")]
+    if tip not in links:
+        raise UnknownNameError(f"tip: {source.label} has no link {_short(tip)}; links "
+                               f"(closest first): {', '.join(closest_first(tip, links)[:12])}")
+    parent: dict[str, tuple[str, str]] = {}  # child link -> (joint, parent link)
+    movable: list[str] = []
+    for el in root.findall("joint"):
+        p, c = el.find("parent"), el.find("child")
+        name = str(el.get("name") or "")
+        if p is not None and c is not None and c.get("link") not in parent:
+            parent[str(c.get("link"))] = (name, str(p.get("link")))
+        if el.get("type") in MOVABLE_TYPES:
+            movable.append(name)
+    chain: set[str] = set()
+    link = tip
+    while link in parent and len(chain) <= len(movable) + len(parent):
+        joint, link = parent[link]
+        chain.add(joint)
+    return [j for j in movable if j not in chain]
+
+
+_PACKAGE_REF = re.compile(r"""package://([^/"'<>\s]+)/""")
+
+
+def package_search_dirs(source: UrdfSource,
+                        ros_package_path: str | None = None) -> list[str]:
+    """Package folders found for the ``package://PKG/...`` references of a URDF.
+
+    For each PKG, in this order: the nearest ancestor of the URDF's folder named PKG (the
+    URDF lies inside its package), else a folder PKG holding a ``package.xml`` next to an
+    ancestor (a workspace's ``src/``); then each ``ROS_PACKAGE_PATH`` entry that is named
+    PKG or holds a folder PKG. Only these folders are added as package dirs (never an
+    ancestor itself), so a reference still cannot leave its package.
+
+    Args:
+        source: from :func:`read_urdf`.
+        ros_package_path: defaults to the ``ROS_PACKAGE_PATH`` environment variable.
+    """
+    packages = list(dict.fromkeys(_PACKAGE_REF.findall(source.xml)))
+    if not packages:
+        return []
+    env = os.environ.get("ROS_PACKAGE_PATH", "") if ros_package_path is None else \
+        ros_package_path
+    entries = [e for e in env.split(os.pathsep) if e]
+    ancestors = [] if source.path is None else list(Path(_norm(source.path)).parents)
+    found: list[str] = []
+    for pkg in packages:
+        if pkg in (".", "..") or "\\" in pkg:
+            continue
+        for a in ancestors:
+            if a.name == pkg:
+                found.append(str(a))
+                break
+            if (a / pkg / "package.xml").is_file():
+                found.append(str(a / pkg))
+                break
+        for e in entries:
+            d = Path(_norm(e))
+            if d.name == pkg and d.is_dir():
+                found.append(str(d))
+            elif (d / pkg).is_dir():
+                found.append(str(d / pkg))
+    return list(dict.fromkeys(found))
+
+
 # --------------------------------------------------------------------------- meshes
 def _norm(p: str | os.PathLike[str]) -> str:
     return os.path.normpath(os.path.abspath(os.fspath(p)))
@@ -722,7 +902,7 @@ def _candidates(filename: str, urdf_dir: str | os.PathLike[str] | None,
     Raises MeshPathError for a reference that could only resolve outside the allowed
     roots, whatever the file system holds.
     """
-    where = f"{label} {_short(filename, 100)}"
+    where = f"{label} {_short(filename, PATH_CHARS)}"
     if not filename or "\x00" in filename:
         raise MeshPathError(f"{where}: empty or NUL in the path")
     roots = [_norm(d) for d in ([urdf_dir] if urdf_dir is not None else []) + list(package_dirs)]
@@ -800,16 +980,22 @@ def resolve_mesh_path(filename: str, urdf_dir: str | os.PathLike[str] | None,
     """
     label = "mesh"
     cands = _candidates(str(filename), urdf_dir, list(package_dirs), label=label)
-    where = f"{label} {_short(filename, 100)}"
+    where = f"{label} {_short(filename, PATH_CHARS)}"
     for cand, root in cands:
         real_root = os.path.realpath(root)
         real = os.path.realpath(cand)
         if not _inside(real, real_root):
-            raise MeshPathError(f"{where}: a symlink leads outside {_short(root, 100)}")
+            raise MeshPathError(f"{where}: a symlink leads outside {_short(root, PATH_CHARS)}")
         if os.path.isfile(real):
             return Path(real)
-    tried = ", ".join(_short(c, 100) for c, _ in cands) or "nothing (no folder to resolve against)"
-    raise MeshNotFoundError(f"{where}: not found (tried {tried})")
+    tried = (", ".join(_short(c, PATH_CHARS) for c, _ in cands)
+             or "nothing (no folder to resolve against)")
+    hint = ""
+    m = _PACKAGE_REF.match(str(filename))
+    if m:
+        hint = (f"; package {_short(m.group(1), PATH_CHARS)} is neither an ancestor of the "
+                "URDF nor in ROS_PACKAGE_PATH: add the folder that holds it to package_dirs")
+    raise MeshNotFoundError(f"{where}: not found (tried {tried}){hint}")
 
 
 def mesh_roots(urdf_dir: str | os.PathLike[str] | None,
