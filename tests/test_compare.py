@@ -154,3 +154,35 @@ def test_each_run_is_a_scenario(two_link_compare) -> None:
     s = Scenario.from_dict(res.metadata["scenario"])
     assert s.label == "stddob" and s.tau_limit == "urdf" and s.payload["mass"] == 1.0
     np.testing.assert_array_equal(s.run().q, res.q)
+
+
+def test_figures_name_the_arm_not_its_path_and_rms_is_a_dot_chart(two_link_compare, tmp_path,
+                                                                    monkeypatch) -> None:
+    """A compare of a URDF path: error_*.png and rms.png titles say "two_link (x.urdf)",
+    never the folder; rms.png has no bars (a bar's length on a log axis means nothing)."""
+    import dataclasses
+
+    import tddob.result
+    from tddob.compare import robot_label
+
+    path = str(tmp_path / "some" / "deep" / "folder" / "two_link_copy.urdf")
+    assert robot_label(path, "two_link") == "two_link (two_link_copy.urdf)"
+    assert robot_label("two_link", "two_link") == "two_link"
+    c = dataclasses.replace(two_link_compare, robot=path,
+                            label=robot_label(path, "two_link"))
+    figs = []
+    real = tddob.result.subplots
+
+    def spy(*a, **kw):
+        fig, ax = real(*a, **kw)
+        figs.append(fig)
+        return fig, ax
+
+    monkeypatch.setattr(tddob.result, "subplots", spy)
+    c.plot(tmp_path)
+    titles = [f._suptitle.get_text() for f in figs if f._suptitle is not None]
+    titles += [ax.get_title() for f in figs for ax in f.axes]
+    assert titles and not [t for t in titles if str(tmp_path) in t or "/" in t], titles
+    rms_ax = figs[-1].axes[0]
+    assert rms_ax.get_yscale() == "log" and not rms_ax.patches
+    assert "two_link (two_link_copy.urdf)" in rms_ax.get_title()

@@ -155,3 +155,14 @@ def test_load_refuses_deeply_nested_metadata_in_one_line(tmp_path) -> None:
         with pytest.raises(ConfigError, match="nested|Recursion") as info:
             R.Result.load(p)
         assert "\n" not in str(info.value)
+
+
+def test_a_diverged_runs_plot_title_is_its_headline_not_the_whole_message():
+    from tddob.scenario import Scenario
+
+    # eq. (24)'s M̂ with the sensor acceleration and no torque limits: diverges at 22 ms
+    r = Scenario("two_link", controller="tddob", params={"accel": "sensor"}, duration=0.1,
+                 tau_limit=None).run()
+    assert not r.success and r.diverged_at is not None and len(r.message) > 200
+    title = r.plot()._suptitle.get_text()
+    assert title.endswith(f"[DIVERGED at t = {r.diverged_at:.4g} s]") and len(title) < 90, title

@@ -302,3 +302,27 @@ def test_a_result_of_a_few_milliseconds_plays_in_slow_motion() -> None:
     full = viz.animate(robot, SimpleNamespace(t=np.linspace(0, 2, 201),
                                              q=np.repeat(q[:1], 201, axis=0)), fps=30)
     assert full.slow_motion == 1.0 and full.n_frames == 61
+
+
+def test_floor_grid_lies_under_the_box_in_short_segments() -> None:
+    from tddob.viz import floor_grid
+
+    box = np.array([[-0.2, 0.3, -0.5], [0.6, 0.9, 0.4]])
+    pts, cell = floor_grid(box, -0.5)
+    assert cell == pytest.approx(0.1)  # 1-2-5 step near 0.8 m / 8
+    assert pts.shape[1] == 3 and len(pts) % 2 == 0
+    assert np.all(pts[:, 2] == -0.5)
+    seg = np.linalg.norm(pts[1::2] - pts[0::2], axis=1)
+    np.testing.assert_allclose(seg, cell)  # every segment one cell long: none runs past
+    # the camera, whatever the renderer does with a segment that crosses its plane
+    lo, hi = pts[:, :2].min(axis=0), pts[:, :2].max(axis=0)
+    assert np.all(lo <= box[0, :2]) and np.all(hi >= box[1, :2])  # the footprint and more
+    centre = 0.5 * (lo + hi)
+    np.testing.assert_allclose(centre, 0.5 * (box[0, :2] + box[1, :2]), atol=cell)
+
+
+def test_the_page_draws_its_own_floor(two_link: Robot) -> None:
+    from tddob import viz
+
+    pb = viz.pose(two_link)  # tests/test_viz_browser.py checks where it is drawn
+    assert pb.floor_path == "/meshcat/two_link_floor" and pb.floor_z <= 0.0

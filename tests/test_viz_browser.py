@@ -196,12 +196,23 @@ def test_playback_controls_readout_ghost_and_floor(browser: Any, tmp_path: Path)
         expected = _tip_positions(robot, np.array([robot.configuration(x)
                                                    for x in traj.q_ref[pb.indices]]))[k]
         np.testing.assert_allclose(ghost, expected, atol=1e-5)
-        # the grid: still in the horizontal plane (its normal, three.js' local y, is
-        # meshcat's z), moved down to the floor
-        m = np.array(page.evaluate("viewer.scene_tree.find(['Grid']).object.matrix.elements"))
-        m = m.reshape(4, 4).T  # three.js stores column-major
-        np.testing.assert_allclose(m[:3, 1], [0.0, 0.0, 1.0], atol=1e-12)
-        assert m[2, 3] == pytest.approx(pb.floor_z, abs=1e-9)
+        # the floor: meshcat's 20 m grid hidden, ours drawn at the floor under the arm
+        # (world coordinates through the scene's own turn: three.js y is meshcat's z)
+        assert page.evaluate("viewer.scene_tree.find(['Grid']).object.visible") is False
+        floor = np.array(page.evaluate(
+            """(p) => { viewer.scene.updateMatrixWorld(true);
+                const o = viewer.scene_tree.find(p.split('/').filter(s => s)).object;
+                const seg = o.children.length ? o.children[0] : o;
+                const a = seg.geometry.attributes.position;
+                const V = Object.getPrototypeOf(seg.position).constructor;
+                const out = [];
+                for (let i = 0; i < a.count; i++) {
+                  const v = new V(a.getX(i), a.getY(i), a.getZ(i)).applyMatrix4(seg.matrixWorld);
+                  out.push([v.x, -v.z, v.y]); }
+                return out; }""", pb.floor_path))
+        np.testing.assert_allclose(floor[:, 2], pb.floor_z, atol=1e-6)
+        assert floor[:, 0].min() < 0.0 < floor[:, 0].max()  # the base is at the origin
+        assert floor[:, 1].min() < 0.0 < floor[:, 1].max()
         assert not errors, errors
         assert not outside, f"requests left the page: {outside}"
     finally:

@@ -81,7 +81,7 @@ class CompareResult:
     """The benchmark of one arm.
 
     Attributes:
-        robot: the catalog name.
+        robot: the catalog name or the URDF path it was given.
         rows: one dict per (controller, move): rms_error, max_error, ss_error [rad] (over
             joints: RMS of the per-joint RMS, max, max |.|), worst_joint, diverged,
             diverged_at [s] (None), why, saturated (fraction of samples with a joint at
@@ -90,6 +90,8 @@ class CompareResult:
         results: (controller, move) -> :class:`~tddob.result.Result`.
         setup: JSON-ready: moves, friction, payload, M̂, alpha and side, gains per law.
         wall_time: [s].
+        label: how figures and the table name the arm (:func:`robot_label`; default
+            ``robot``).
     """
 
     robot: str
@@ -97,6 +99,12 @@ class CompareResult:
     results: dict[tuple[str, str], Any] = field(repr=False)
     setup: dict[str, Any] = field(default_factory=dict, repr=False)
     wall_time: float = 0.0
+    label: str = ""
+
+    @property
+    def title(self) -> str:
+        """The arm's name in figures (never a whole path)."""
+        return self.label or robot_label(self.robot, Path(self.robot).stem)
 
     def to_dataframe(self) -> Any:
         """The rows as a pandas DataFrame."""
@@ -155,29 +163,34 @@ class CompareResult:
                     ax.set_ylim(-2, 2)
             axes[0, 0].legend(fontsize=6, ncol=min(7, len(res.joint_names)), loc="upper right")
             axes[-1, 0].set_xlabel("t [s]")
-            fig.suptitle(f"{self.robot}: tracking error, {move} move (payload plant)")
+            fig.suptitle(f"{self.title}: tracking error, {move} move (payload plant)")
             fig.tight_layout()
             p = d / f"error_{move}.png"
             with atomic_path(p) as tmp:
                 fig.savefig(tmp, dpi=110)
             paths.append(p)
+        # a dot chart on a log axis: the errors span decades, and a bar's length on a log
+        # axis means nothing (it depends on where the axis starts); a dot's height does
         fig, ax = subplots(figsize=(1.2 * len(ctrls) + 2.5, 3.6))
-        width = 0.8 / max(1, len(moves))
-        x = np.arange(len(ctrls))
+        step = 0.5 / max(1, len(moves))
+        x = np.arange(len(ctrls), dtype=float)
         for i, move in enumerate(moves):
-            vals = [by[(c, move)]["rms_error"] for c in ctrls]
-            bars = ax.bar(x + i * width, vals, width, label=move)
-            for b, c in zip(bars, ctrls, strict=True):
-                if by[(c, move)]["diverged"]:
-                    b.set_hatch("//")
-                    ax.annotate("div", (b.get_x() + b.get_width() / 2, b.get_height()),
-                                ha="center", va="bottom", fontsize=7)
-        ax.set_xticks(x + 0.4 - width / 2, ctrls, rotation=30, ha="right", fontsize=8)
+            xi = x + (i - (len(moves) - 1) / 2) * step
+            vals = np.array([by[(c, move)]["rms_error"] for c in ctrls], dtype=float)
+            div = np.array([bool(by[(c, move)]["diverged"]) for c in ctrls])
+            color = f"C{i}"
+            ax.plot(xi[~div], vals[~div], "o", color=color, ms=6, label=move)
+            if div.any():
+                ax.plot(xi[div], vals[div], "x", color=color, ms=8, mew=2,
+                        label=f"{move}, diverged")
+        ax.set_xticks(x, ctrls, rotation=30, ha="right", fontsize=8)
+        ax.set_xlim(-0.6, len(ctrls) - 0.4)
         ax.set_yscale("log")
+        ax.margins(y=0.12)
         ax.set_ylabel("RMS error [rad]")
-        ax.set_title(f"{self.robot}: RMS tracking error (hatched: diverged)", fontsize=10)
+        ax.set_title(f"{self.title}: RMS tracking error (x: diverged)", fontsize=10)
         ax.legend(fontsize=8)
-        ax.grid(alpha=0.3, axis="y")
+        ax.grid(alpha=0.3, axis="y", which="both")
         fig.tight_layout()
         p = d / "rms.png"
         with atomic_path(p) as tmp:
@@ -192,7 +205,7 @@ class CompareResult:
 
         d = Path(directory)
         out = [write_json(d / "compare.json", json_ready(self.to_dict())),
-               write_text(d / "table.md", f"# {self.robot}\n\n{self.table()}"),
+               write_text(d / "table.md", f"# {self.title}\n\n{self.table()}"),
                write_text(d / "rows.csv", to_csv(self.rows))]
         if plots:
             out += self.plot(d)
@@ -498,7 +511,19 @@ def compare(robot_name: str, *, T: float = 1e-3, duration: float | None = None,
         "error_bound": error_bound,
     }
     return CompareResult(robot=robot_name, rows=rows, results=results, setup=setup,
-                         wall_time=time.perf_counter() - wall)
+                         wall_time=time.perf_counter() - wall, label=robot_label(robot_name,
+                                                                                 robot.name))
+
+
+def robot_label(spec: str, name: str) -> str:
+    """How figures name an arm: its catalog name, or for a URDF path the robot's name and
+    the file's name (``panda (panda.urdf)``), never the whole path."""
+    from tddob.model import catalog
+
+    if spec in catalog.CATALOG:
+        return spec
+    base = Path(spec).name
+    return name if base in (name, "") else f"{name} ({base})"
 
 
 def _run_one(key: str, move: str, ctx: dict[str, Any], lin_cache: dict[str, float]

@@ -408,8 +408,17 @@ class Result:
         md = self.metadata
         ctrl = md.get("controller", {})
         name = ctrl.get("name", "?") if isinstance(ctrl, dict) else "?"
-        status = "" if self.success else f"  [{self.message}]"
-        return f"{md.get('robot', '?')}  {name}  T = {md.get('T', '?')} s{status}"
+        return f"{md.get('robot', '?')}  {name}  T = {md.get('T', '?')} s{self._status()}"
+
+    def _status(self) -> str:
+        """A failed run's headline for a title: "diverged at t = X s" (the message's first
+        clause; the whole message, with its diagnosis, is in ``message``)."""
+        if self.success:
+            return ""
+        if self.diverged_at is not None:
+            return f"  [DIVERGED at t = {self.diverged_at:.4g} s]"
+        head = str(self.message).split(";")[0].split(": ")[0].strip()
+        return f"  [{head if len(head) <= 60 else head[:57] + '...'}]"
 
 
 def _figure_class() -> Any:

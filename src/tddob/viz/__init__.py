@@ -43,7 +43,7 @@ if TYPE_CHECKING:
     from tddob.model.robot import Robot
 
 __all__ = ["animate", "pose", "Playback", "set_camera", "fit_camera", "frame_indices",
-           "meshcat_server", "DEFAULT_FOV", "DEFAULT_DIRECTION"]
+           "meshcat_server", "DEFAULT_FOV", "DEFAULT_DIRECTION", "floor_grid"]
 
 #: a Result shorter than MIN_FRAMES frames at the requested fps (one that diverged within
 #: milliseconds gave a 1-frame page) plays in slow motion, with up to SLOW_FRAMES frames
@@ -71,6 +71,8 @@ class Playback:
             desired position, animated with the arm; its trace is the sibling ``trace``),
             or None when the Result has no reference.
         floor_z: [m] the height of the grid: the lowest point the robot sweeps (or 0).
+        floor_path: scene path of the floor grid (:func:`floor_grid`; meshcat's own
+            ``/Grid`` is hidden), None without visuals.
         slow_motion: how many times slower than real time the page plays (> 1 for a
             Result too short for ``MIN_FRAMES`` frames at ``fps``, e.g. one that diverged
             within milliseconds; the readout shows the Result's time either way).
@@ -88,6 +90,7 @@ class Playback:
     ghost_path: str | None = None
     floor_z: float = 0.0
     slow_motion: float = 1.0
+    floor_path: str | None = None
 
     @property
     def n_frames(self) -> int:
@@ -355,13 +358,19 @@ def _record(robot: Robot, Q: np.ndarray, times: np.ndarray, idx: np.ndarray, *, 
                     frame[f"{name}_desired"]["ghost"].set_transform(_translation(tips[k]))
         vis.set_animation(anim, play=play, repetitions=repetitions)
     floor = 0.0
+    floor_path = None
     if visuals:
-        floor = min(0.0, float(_swept_bounds(visuals, T)[0, 2]))
-        # meshcat's grid is a three.js GridHelper turned into the xy plane by +90 deg about
-        # x; a transform replaces that turn, so it is part of the grid's new placement
-        grid = _translation([0.0, 0.0, floor])
-        grid[1:3, 1:3] = [[0.0, -1.0], [1.0, 0.0]]
-        vis["/Grid"].set_transform(grid)
+        bounds = _swept_bounds(visuals, T)
+        floor = min(0.0, float(bounds[0, 2]))
+        # the floor: a grid of short segments under the swept box, in place of meshcat's
+        # 20 m GridHelper (hidden): its lines run 20 m, past the camera, and a renderer
+        # that drops a segment crossing the camera plane (headless Chromium's does) drew
+        # only a band at the horizon; the old turn on "/Grid" stood it on its edge
+        vis["/Grid"].set_property("visible", False)
+        pts, cell = floor_grid(bounds, floor)
+        floor_path = f"/meshcat/{name}_floor"
+        vis[f"{name}_floor"].set_object(mg.LineSegments(
+            mg.PointsGeometry(pts.T), mg.LineBasicMaterial(color=0x8A8A8A)))
 
     cam: dict[str, list[float]] = {}
     if camera and visuals:
@@ -374,7 +383,28 @@ def _record(robot: Robot, Q: np.ndarray, times: np.ndarray, idx: np.ndarray, *, 
     return Playback(robot_name=name, fps=float(fps), times=np.asarray(times, dtype=float),
                     indices=np.asarray(idx, dtype=int), visual_paths=paths, n_triangles=tri,
                     camera=cam, visualizer=vis, recorder=recorder, ghost_path=ghost,
-                    floor_z=floor, slow_motion=float(slow))
+                    floor_z=floor, slow_motion=float(slow), floor_path=floor_path)
+
+
+def floor_grid(bounds: Any, z: float, *, cells: int = 8) -> tuple[np.ndarray, float]:
+    """A floor grid under the box ``bounds`` (2, 3) [m] at height ``z``: (points (2 N, 3),
+    the cell size [m]). The cell is a 1-2-5 step near 1/``cells`` of the box's larger
+    side; the grid covers the box's footprint and one box size around it, centred on
+    it, with every line cut into cell-long segments (pairs of points)."""
+    b = val.finite_array("bounds", bounds, (2, 3))
+    span = max(float(np.max(b[1, :2] - b[0, :2])), 0.1)
+    raw = span / cells
+    mag = 10.0 ** math.floor(math.log10(raw))
+    cell = mag * min((1.0, 2.0, 5.0, 10.0), key=lambda m: abs(m * mag - raw))
+    half = math.ceil(1.5 * span / cell / 2.0 + 0.5) * cell  # the box and a box around
+    cx, cy = (round(float(c) / cell) * cell for c in 0.5 * (b[0, :2] + b[1, :2]))
+    ticks = np.arange(-half, half + 0.5 * cell, cell)
+    seg: list[list[float]] = []
+    for u in ticks:
+        for a0, a1 in zip(ticks[:-1], ticks[1:], strict=True):
+            seg += [[cx + u, cy + a0, z], [cx + u, cy + a1, z],  # along y
+                    [cx + a0, cy + u, z], [cx + a1, cy + u, z]]  # along x
+    return np.asarray(seg, dtype=float), float(cell)
 
 
 def _translation(p: Any) -> np.ndarray:
