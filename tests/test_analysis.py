@@ -57,6 +57,28 @@ def test_discretize_double_integrator_and_viscous_closed_form() -> None:
     np.testing.assert_allclose(Bd[:, 0], [c3 / m, (1 - E) / b], rtol=1e-12)
 
 
+def test_discretize_a_coupled_plant_against_expm_and_the_zoh_integral() -> None:
+    """A non-diagonal M, B and Kg (M^-1 Kg is not symmetric, so a transposed product
+    shows): Ad = expm(Ac T) with Ac = [[0, I], [-M^-1 Kg, -M^-1 B]] (scipy.linalg.expm),
+    Bd = int_0^T expm(Ac s) ds Bc with Bc = [0; M^-1] (scipy's quad_vec, not the
+    augmented-matrix exponential discretize uses)."""
+    from scipy.integrate import quad_vec
+    from scipy.linalg import expm
+
+    M = np.array([[2.0, 0.7, 0.1], [0.7, 1.2, 0.3], [0.1, 0.3, 0.5]])
+    B = np.array([[3.0, 0.5, 0.0], [0.5, 2.0, 0.2], [0.0, 0.2, 1.0]])
+    Kg = np.array([[-20.0, -6.0, 1.0], [-6.0, -9.0, 2.0], [1.0, 2.0, -4.0]])
+    T, n = 0.02, 3
+    Minv = np.linalg.inv(M)
+    assert not np.allclose(Minv @ Kg, (Minv @ Kg).T)
+    Ac = np.block([[np.zeros((n, n)), np.eye(n)], [-Minv @ Kg, -Minv @ B]])
+    Bc = np.vstack([np.zeros((n, n)), Minv])
+    Bd_ref = quad_vec(lambda s: expm(Ac * s) @ Bc, 0.0, T, epsabs=1e-15, epsrel=1e-12)[0]
+    Ad, Bd = discretize(LinearPlant(M, B, Kg), T)
+    np.testing.assert_allclose(Ad, expm(Ac * T), rtol=0, atol=1e-13)
+    np.testing.assert_allclose(Bd, Bd_ref, rtol=0, atol=1e-13)
+
+
 def test_gravity_stiffness_matches_formula_and_fd(two_link: Robot) -> None:
     # URDF comment: G = [(m1+m2) g l1 c1 + m2 g l2 c12, m2 g l2 c12], m = 5, l = 0.4
     g0 = 9.81

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -108,3 +110,28 @@ def test_tde_safe_reports_when_no_alpha_exists() -> None:
     alpha = inertia.tde_safe(robot, M, margin=0.1, side="upper", n=300)
     rep = inertia.tde_condition(robot, alpha * M, n=300)
     assert rep.satisfied
+
+
+def test_tde_radius_takes_both_ends_of_the_spectrum_against_the_closed_form_two_link():
+    """rho(I - M(q)^-1 M̂) = max(1 - lambda_min, lambda_max - 1) (the eigenvalues are > 0).
+    Independently: two_link's M(q) in closed form (point masses 5 kg, links 0.4 m:
+    M11 = 2.4 + 1.6 c2, M12 = 0.8 + 0.8 c2, M22 = 0.8), the pencil by scipy's eigh over a
+    fine q2 grid. With a small scale of eq. (24)'s M̂ the radius comes from lambda_min,
+    which a radius from lambda_max alone (|1 - lambda_max|) misses."""
+    from scipy.linalg import eigh
+
+    robot = Robot.from_name("two_link")
+    Mh = np.array([[2.4, 0.8], [0.8, 0.8]])
+    for alpha in (0.2, 1.0):
+        want, want_max_only = 0.0, 0.0
+        for q2 in np.linspace(-np.pi, np.pi, 3601):
+            c2 = math.cos(q2)
+            M = np.array([[2.4 + 1.6 * c2, 0.8 + 0.8 * c2], [0.8 + 0.8 * c2, 0.8]])
+            lam = eigh(alpha * Mh, M, eigvals_only=True)  # the eigenvalues of M^-1 alpha M̂
+            want = max(want, 1.0 - lam[0], lam[-1] - 1.0)
+            want_max_only = max(want_max_only, abs(1.0 - lam[-1]))
+        rep = inertia.tde_condition(robot, alpha * Mh, grid=64)
+        assert rep.max_radius == pytest.approx(want, abs=1e-6), alpha
+        if alpha == 0.2:
+            assert abs(want - want_max_only) > 0.05  # the test tells the two apart
+            assert rep.max_radius == pytest.approx(1.0 - 0.2 * (2.0 - math.sqrt(2.0)), abs=1e-6)

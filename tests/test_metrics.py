@@ -103,3 +103,15 @@ def test_to_dataframe_takes_results_directly():
     assert list(df["run"]) == ["a", "b"] and "rms_error" in df.columns
     assert df.attrs["units"]["effort"] == "N^2 m^2 s"
     assert list(to_dataframe(a)["run"]) == ["run"]
+
+
+def test_settling_band_is_two_percent_of_the_move_not_of_the_goal():
+    # a first-order move from 1.0 to 1.1: the band is 0.02 * 0.1 (the move), entered at
+    # tau_c ln(1 / 0.02) = tau_c ln 50; a band of 2 % of |goal| = 0.022 would be entered at
+    # tau_c ln(0.1 / 0.022), 0.48 s earlier
+    tau_c, dt = 0.2, 1e-4
+    t = np.arange(0, 3 + dt / 2, dt)
+    theta = 1.0 + 0.1 * (1 - np.exp(-t / tau_c))
+    (row,) = joint_metrics(_result(t, theta, np.full_like(t, 1.1), np.zeros_like(t)))
+    assert row["settling_time"] == pytest.approx(tau_c * math.log(50), abs=2 * dt)
+    assert abs(row["settling_time"] - tau_c * math.log(0.1 / 0.022)) > 0.4

@@ -238,13 +238,15 @@ def cases() -> dict[str, tuple[str | bytes, str | None, str, list[str]]]:
         "InertialError", "l1")
     add("inertia_negative_eigenvalue", arm(l1=inertial(
         inertia='ixx="-0.01" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.01"')),
-        "InertialError", "l1")
+        "InertialError", "link 'l1' <inertial> <inertia>: not positive semi-definite")
     add("inertia_indefinite_offdiag", arm(l2=inertial(
         inertia='ixx="0.01" ixy="0.5" ixz="0" iyy="0.01" iyz="0" izz="0.01"')),
-        "InertialError", "l2")
+        "InertialError", "link 'l2' <inertial> <inertia>: not positive semi-definite "
+        "(eigenvalues [-0.49")
     add("inertia_triangle_violation", arm(l1=inertial(
         inertia='ixx="0.01" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="1.0"')),
-        "InertialError", "l1")
+        "InertialError", "link 'l1' <inertial> <inertia>: principal moments violate the "
+        "triangle inequality")
     add("inertia_nan", arm(l1=inertial(
         inertia='ixx="nan" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.01"')),
         "InertialError", "l1")
@@ -255,10 +257,14 @@ def cases() -> dict[str, tuple[str | bytes, str | None, str, list[str]]]:
     add("inertial_rpy_text", arm(l2=inertial(rpy="a b c")), "InertialError", "l2")
 
     # ---- singular M(q)
-    add("singular_massless_tip", arm(l2=""), "SingularMassMatrixError", "j2")
-    add("singular_all_massless", arm(l1="", l2=""), "SingularMassMatrixError", "j")
+    # the messages name the check: a massless subtree is found in the file (<= 0), not
+    # only by the mass matrix's factorisation afterwards
+    add("singular_massless_tip", arm(l2=""), "SingularMassMatrixError",
+        "joint 'j2': moves no mass (the subtree from link 'l2' has no <inertial> mass)")
+    add("singular_all_massless", arm(l1="", l2=""), "SingularMassMatrixError",
+        "moves no mass")
     add("singular_zero_mass_tip", arm(l2=inertial(mass="0", inertia=INERTIA.replace(
-        "0.01", "0"))), "SingularMassMatrixError", "j2")
+        "0.01", "0"))), "SingularMassMatrixError", "joint 'j2': moves no mass")
     add("singular_point_mass_on_axis", arm(l2=inertial(
         xyz="0 0 0", inertia='ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"'), l1=inertial(
         xyz="0 0 0", inertia='ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"'),
