@@ -61,7 +61,7 @@ def register(sub: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from tddob.cli import emit_json
+    from tddob.cli import emit_json, locks_from_args
     from tddob.errors import ConfigError
     from tddob.robust import parse_vary, robust
     from tddob.sweep.runner import executor_for
@@ -75,7 +75,7 @@ def run(args: argparse.Namespace) -> int:
                      seed=args.seed, method=args.method, T=args.T, duration=args.duration,
                      Kp=args.Kp, Kd=args.Kd, mhat=args.mhat, payload_link=args.payload_link,
                      tau_limit=None if args.tau_limit == "none" else "urdf",
-                     package_dirs=args.package_dir or (), locked_joints=args.lock or (),
+                     package_dirs=args.package_dir or (), locked_joints=locks_from_args(args),
                      simulate=not args.no_simulate, executor=ex, chunk=args.chunk,
                      interval_method=args.interval,
                      progress=not args.no_progress and not args.json)
