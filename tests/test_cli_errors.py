@@ -113,7 +113,8 @@ CASES: list[Case] = [
     # export
     c("export-oracle", "'ct' is an oracle that needs M(q)", "export", "two_link",
       "--controller", "ct", "--out", "{tmp}/x"),
-    c("export-bad-name", "--name: expected a C identifier", "export", "two_link", "--name",
+    c("export-bad-name", "--name: expected a lower-case C identifier", "export", "two_link",
+      "--name",
       "9lives", "--out", "{tmp}/x"),
     c("export-golden-steps-zero", "--golden-steps", "export", "two_link", "--golden-steps",
       "0", "--out", "{tmp}/x"),

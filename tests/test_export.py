@@ -193,8 +193,9 @@ def test_the_oracles_and_the_idealisation_are_refused_in_one_line(tmp_path: Path
             export_law(_scenario(law), tmp_path / "x")
         assert "\n" not in str(e.value)
     assert not (tmp_path / "x").exists()
-    with pytest.raises(ConfigError, match="name: expected a C identifier"):
-        export_law(_scenario("pd"), tmp_path / "x", name="9lives")
+    for bad in ("9lives", "Arm", "arm__law", "arm_", "int", "a-b"):
+        with pytest.raises(ConfigError, match="name: expected a lower-case C identifier"):
+            export_law(_scenario("pd"), tmp_path / "x", name=bad)
 
 
 def test_existing_files_are_refused_unless_forced_and_an_error_leaves_none(

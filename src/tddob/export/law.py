@@ -46,16 +46,21 @@ C_KEYWORDS = frozenset(
 IDEAL_REFUSAL = ("controller: '{name}' with accel='ideal' is an idealisation (the acceleration "
                  "tau(t) itself produces, closed with the plant's own dynamics) and cannot be "
                  "exported; use accel=sensor or accel=estimated")
-_IDENT = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
+_IDENT = re.compile(r"[a-z][a-z0-9_]*\Z")
 
 
 def check_name(name: Any) -> str:
-    """``name``: a C identifier (letters, digits, '_'; not starting with a digit; not a C or
-    Python keyword), at most 40 characters, the prefix of every exported symbol."""
-    if (not isinstance(name, str) or not _IDENT.match(name) or name in C_KEYWORDS
-            or keyword.iskeyword(name) or len(name) > 40):
-        raise ConfigError(f"name: expected a C identifier of at most 40 characters (letters, "
-                          f"digits, '_', not starting with a digit, not a keyword), got {name!r}")
+    """``name``: the prefix of every exported symbol and of the ROS 2 package
+    ``NAME_controller``: a C identifier that is also a valid ROS 2 package name (REP 144:
+    lower-case letters, digits and '_', starting with a letter, no '__', not ending in
+    '_'), not a C or Python keyword, at most 40 characters."""
+    if (not isinstance(name, str) or not _IDENT.match(name) or "__" in name
+            or name.endswith("_") or name in C_KEYWORDS or keyword.iskeyword(name)
+            or len(name) > 40):
+        raise ConfigError(f"name: expected a lower-case C identifier of at most 40 characters "
+                          f"(letters, digits and single '_', starting with a letter, not a "
+                          f"keyword: it also names the ROS 2 package NAME_controller), got "
+                          f"{name!r}")
     return name
 
 
