@@ -45,3 +45,14 @@ def test_every_documented_submodule_is_an_attribute_lazily() -> None:
         assert "no_such_module" in str(e)
     else:
         raise AssertionError("an unknown attribute must raise AttributeError")
+
+
+def test_import_tddob_loads_no_submodule_until_a_name_is_used() -> None:
+    """issue 23: import tddob <= 1.3x import pinocchio (benchmarks/import_time.py measures
+    it); held here by what it loads: no submodule, not Pinocchio, not numpy, until a name
+    is used, and then that name's module."""
+    code = ("import sys, tddob; a = sorted(m for m in sys.modules if m.startswith('tddob.')); "
+            "b = [m for m in ('pinocchio', 'numpy') if m in sys.modules]; tddob.Robot; "
+            "print(a, b, 'pinocchio' in sys.modules, 'tddob.loop' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["[]", "[]", "True", "False"], out.stdout

@@ -8,7 +8,6 @@ what arrived (and the valid choices where there is a list).
 
 from __future__ import annotations
 
-import difflib
 from collections.abc import Iterable
 
 __all__ = [
@@ -114,5 +113,7 @@ def closest_first(name: str, choices: Iterable[str]) -> list[str]:
     choices = list(choices)
     if not choices:  # difflib refuses n = 0
         return []
+    import difflib  # here: the error tree is imported by everything, difflib by few
+
     close = difflib.get_close_matches(name, choices, n=len(choices), cutoff=0.0)
     return close + [c for c in choices if c not in close]
