@@ -441,3 +441,17 @@ def test_catalog_arms_still_load(name):
     robot = Robot.from_name(name)
     assert robot.nv >= 1
     assert _spd(robot.mass_matrix(robot.random_configuration(np.random.default_rng(0))))
+
+
+@pytest.mark.parametrize("fname", ["axis_huge.urdf", "joint_origin_huge.urdf",
+                                   "mass_overflow.urdf", "inertia_negative_eigenvalue.urdf",
+                                   "inertia_indefinite_offdiag.urdf"])
+def test_hostile_numbers_give_the_one_line_refusal_and_nothing_else_on_stderr(fname):
+    """No numpy RuntimeWarning (overflow in a norm, a product) before the refusal: the
+    command's whole stderr is the one line."""
+    path = CORPUS / fname
+    p = subprocess.run([sys.executable, "-m", "tddob", "inspect", str(path), "--samples", "4"],
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 2, p.stderr
+    assert p.stderr.count("\n") == 1 and p.stderr.startswith("tddob: error: "), p.stderr
+    assert EXPECTED[fname]["match"] in p.stderr

@@ -208,6 +208,10 @@ def cases() -> dict[str, tuple[str | bytes, str | None, str, list[str]]]:
     add("axis_inf", arm(j2={"axis": "0 inf 0"}), "URDFStructureError", "j2")
     add("axis_nan", arm(j1={"axis": "nan 1 0"}), "URDFStructureError", "j1")
     add("axis_hex", arm(j1={"axis": "0 0x1 0"}), "URDFStructureError", "j1")
+    add("axis_huge", arm(j1={"axis": "0 1e200 0"}), "URDFStructureError",
+        "joint 'j1' <axis>: axis [0.0, 1e+200, 0.0] overflows when normalised")
+    add("joint_origin_huge", arm(j2={"xyz": "1e200 0 0"}), "SingularMassMatrixError",
+        "is not finite (the masses or inertias overflow double precision)")
     add("limit_lower_gt_upper", arm(j2={"limit": 'lower="2" upper="-2" effort="1" velocity="1"'}),
         "URDFStructureError", "j2")
     add("limit_nan", arm(j1={"limit": 'lower="nan" upper="1" effort="1" velocity="1"'}),

@@ -457,7 +457,12 @@ def _parse_joint(ctx: _Ctx, el: Any, locked: set[str]) -> _Joint:
         axis = _vector(ctx, where + " <axis>", "xyz",
                        None if axis_el is None else _attr(axis_el, "xyz"),
                        URDFStructureError, default=(1.0, 0.0, 0.0))
-        if np.linalg.norm(axis) < 1e-9:
+        with np.errstate(all="ignore"):  # a huge axis overflows its own norm: say so
+            norm = float(np.linalg.norm(axis))
+        if not math.isfinite(norm):
+            raise URDFStructureError(ctx.at(where + " <axis>", f"axis {axis.tolist()} "
+                                            "overflows when normalised (write a unit vector)"))
+        if norm < 1e-9:
             raise URDFStructureError(ctx.at(where + " <axis>", f"zero axis {axis.tolist()}"))
         lim = el.find("limit")
         if lim is None and jtype != "continuous":
