@@ -66,6 +66,11 @@ def test_reproduce_writes_every_output(tmp_path: Path) -> None:
     text = (tmp_path / "REPORT.md").read_text()
     for c in res.claims:
         assert c["verdict"] in text
+    # the robustness section (tddob.paper.robustness): computed rows, its figure and JSON
+    assert "## Robustness: the arm that is not quite the paper's arm" in text
+    rob = json.loads((tmp_path / "robustness.json").read_text())
+    assert [m["stable"] for m in rob["margins"]] == [True, True, False, True]
+    assert rob["margins"][3]["fragile"] and "p_unstable_interval" in rob["monte_carlo"][0]
     assert not list(tmp_path.glob(".*"))  # no temporary files left behind
     # the CLI's "Figures:" line names every figure written (errors.png, long_horizon.png too)
     from tddob.cli.reproduce import figure_files

@@ -103,3 +103,15 @@ def test_cli_robust_json_and_bad_input(capsys, tmp_path):
     assert {"robust.json", "draws.csv", "robust.png"} <= {p.name for p in tmp_path.iterdir()}
     assert main(["robust", "two_link", "--vary", "payload"]) == 2
     assert "--vary: expected NAME=LO:HI or NAME=VALUE, got 'payload'" in capsys.readouterr().err
+
+
+def test_chunks_on_an_executor_give_the_serial_answer():
+    import concurrent.futures as cf
+
+    kw = dict(controller="stddob:K=1", vary=["Fv=0:6", "payload=0:1"], n=6, duration=0.6,
+              start=[0.7854, -0.7854], goal=[1.355, 0.7854])
+    serial = robust("two_link", **kw)
+    with cf.ThreadPoolExecutor(2) as ex:
+        pooled = robust("two_link", executor=ex, chunk=2, **kw)
+    assert pooled.verdicts == serial.verdicts
+    assert np.array_equal(pooled.rates, serial.rates, equal_nan=True)

@@ -167,12 +167,16 @@ def _true_robot(robot: Any, d: dict[str, float], payload_link: str | None) -> An
     return r
 
 
-def _pose(robot: Any, d: dict[str, float]) -> tuple[np.ndarray, np.ndarray]:
+def _pose(robot: Any, d: dict[str, float], job: dict[str, Any] | None = None
+          ) -> tuple[np.ndarray, np.ndarray]:
     from tddob.scenario import default_goal, default_start
 
     nv = robot.nv
-    start = default_start(robot)
-    goal = default_goal(robot, start)
+    job = job or {}
+    start = (default_start(robot) if job.get("start") is None
+             else np.asarray(job["start"], dtype=float))
+    goal = (default_goal(robot, start) if job.get("goal") is None
+            else np.asarray(job["goal"], dtype=float))
     if "start[0]" in d:
         lo, hi = robot.position_limits
         lo = np.where(np.isfinite(lo), lo, -math.pi)
@@ -189,7 +193,7 @@ def _setup(job: dict[str, Any]) -> tuple[Any, Any, np.ndarray, Any]:
 
     robot = load_robot(job["robot"], package_dirs=job["package_dirs"],
                        locked_joints=job["locked_joints"], cache=True)
-    Mhat0 = mhat_of(robot, job["mhat"], 1.0, cache=True)
+    Mhat0 = mhat_of(robot, job["mhat"], job.get("mhat_scale", 1.0), cache=True)
     return robot, job["controller"], Mhat0, job["params"]
 
 
@@ -199,7 +203,7 @@ def _predict_one(job: dict[str, Any], d: dict[str, float]) -> tuple[float, float
 
     robot, name, Mhat0, params = _setup(job)
     true = _true_robot(robot, d, job["payload_link"])
-    start, goal = _pose(robot, d)
+    start, goal = _pose(robot, d, job)
     plants = [LinearPlant.from_robot(true, q, viscous=d.get("Fv", 0.0), gravity="linearised")
               for q in (start, goal)]
     spec = LoopSpec(name, d.get("alpha", 1.0) * Mhat0, job["T"], Kp=job["Kp"], Kd=job["Kd"],
@@ -221,7 +225,7 @@ def _run_chunk(job: dict[str, Any], draws: list[dict[str, float]], seeds: list[i
     plants, ctrls, refs, q0 = [], [], [], []
     for d in draws:
         true = _true_robot(robot, d, job["payload_link"])
-        start, goal = _pose(robot, d)
+        start, goal = _pose(robot, d, job)
         fr = (Friction(Fc=d.get("Fc", 0.0), Fv=d.get("Fv", 0.0))
               if d.get("Fc", 0.0) or d.get("Fv", 0.0) else None)
         sens = (Sensors(position_noise=d.get("noise", 0.0), velocity_noise=d.get("vnoise", 0.0))
@@ -339,7 +343,8 @@ class RobustResult:
             bars.append(("simulated", s["p_unstable"], s["p_unstable_interval"]))
         for i, (_, p, (lo, hi)) in enumerate(bars):
             ax.bar(i, p, color=f"C{i}", width=0.6)
-            ax.errorbar(i, p, yerr=[[p - lo], [hi - p]], color="k", capsize=6)
+            ax.errorbar(i, p, yerr=[[max(p - lo, 0.0)], [max(hi - p, 0.0)]], color="k",
+                        capsize=6)
             ax.text(i, hi + 0.02, f"{p:.3f}", ha="center", fontsize=9)
         ax.set_xticks(range(len(bars)), [b[0] for b in bars])
         ax.set_ylim(0, 1.08)
@@ -393,7 +398,8 @@ def _kinds(verdicts: list[str], method: str) -> dict[str, Any]:
 def robust(robot: str, *, controller: str = "stddob:K=2,D=10", vary: Any = (),
            n: int = 100, seed: int = 0, method: str = "lhs", T: float = 1e-3,
            duration: float = 3.0, Kp: float = 80.0, Kd: float = 40.0,
-           mhat: str = "constant_part", payload_link: str | None = None,
+           mhat: str = "constant_part", mhat_scale: Any = 1.0,
+           start: Any = None, goal: Any = None, payload_link: str | None = None,
            tau_limit: Any = None, substeps: int = 1, package_dirs: Any = (),
            locked_joints: Any = (), simulate: bool = True,
            executor: cf.Executor | None = None, chunk: int = 64,
@@ -406,6 +412,10 @@ def robust(robot: str, *, controller: str = "stddob:K=2,D=10", vary: Any = (),
         vary: :class:`Vary` items or their text ``"payload=0:2"``.
         n: plants drawn; seed, method: the design (``METHODS``).
         T, duration, Kp, Kd, mhat, substeps: the loop (a step from the start to the goal).
+        mhat_scale: the nominal M̂'s scale (a number or ``"tde_safe"``; ``alpha`` draws
+            multiply it).
+        start, goal: (nv,) the move (default: the scenario's default start and goal);
+            ``pose`` draws replace them.
         payload_link: the frame that carries the payload (default: the last frame).
         tau_limit: the plant's torque limit (None: off, the loop's own robustness;
             ``"urdf"``: the URDF's effort limits).
@@ -435,7 +445,10 @@ def robust(robot: str, *, controller: str = "stddob:K=2,D=10", vary: Any = (),
     cols, X = draw(items, nominal.nv, n, seed=seed, method=method)
     job = {"robot": robot, "package_dirs": list(package_dirs),
            "locked_joints": list(locked_joints), "controller": name, "params": params,
-           "mhat": mhat, "T": float(T), "Kp": Kp, "Kd": Kd, "payload_link": payload_link,
+           "mhat": mhat, "mhat_scale": mhat_scale, "T": float(T), "Kp": Kp, "Kd": Kd,
+           "payload_link": payload_link,
+           "start": None if start is None else np.asarray(start, dtype=float).tolist(),
+           "goal": None if goal is None else np.asarray(goal, dtype=float).tolist(),
            "tau_limit": tau_limit, "duration": float(duration), "substeps": int(substeps)}
     draws = [_draw_dict(cols, row) for row in X]
     pred = np.array([_predict_one(job, d) for d in draws]).reshape(-1, 2)

@@ -52,7 +52,9 @@ def interval(k: int, n: int, *, level: float = 0.95,
     den = 1 + z * z / n
     c = (p + z * z / (2 * n)) / den
     h = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
-    return max(0.0, c - h), min(1.0, c + h)
+    lo = 0.0 if k == 0 else max(0.0, c - h)  # exact at the ends (c = h there)
+    hi = 1.0 if k == n else min(1.0, c + h)
+    return lo, hi
 
 
 def predict_rho(spec: Any, plants: list[Any]) -> tuple[float, float]:

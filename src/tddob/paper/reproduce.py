@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from tddob import _validate as val
-from tddob.paper import interface, noise_study, report, runs, section6
+from tddob.paper import interface, noise_study, report, robustness, runs, section6
 
 __all__ = ["ReproduceResult", "reproduce", "claims_at", "recommend", "DEFAULT_OTHER_T"]
 
@@ -432,5 +432,7 @@ def reproduce(out: str | Path = "out/paper", *, T: float = 1e-3,
                                  extras={**extra, "large": large})
     files.update(interface.write(out, T, substeps=substeps, progress=progress,
                                  report=files["REPORT.md"]))
+    files.update(robustness.write(out, T, substeps=substeps, report=files["REPORT.md"],
+                                  recommended=rec, large=large))
     return ReproduceResult(T=T, claims=claims, verdicts_by_T=verdicts, results=results,
                            files=files, recommendation=rec, wall_time=wall)
