@@ -85,3 +85,14 @@ def test_simulate_and_analyze_say_mhat_scale_and_the_message_names_no_python_arg
     assert main(["analyze", "ur5", "--controller", "tddob", "--mhat-scale", "tde_safe_upper",
                  "--json"]) == 0
     capsys.readouterr()
+
+
+def test_an_absurd_mhat_scale_is_named_by_its_flag(tmp_path,
+                                                  capsys: pytest.CaptureFixture[str]) -> None:
+    for argv in (["simulate", "two_link", "--mhat-scale", "1e300", "--duration", "0.01",
+                  "--out", str(tmp_path / "s"), "--no-plots"],
+                 ["analyze", "two_link", "--controller", "tddob", "--mhat-scale", "1e300"]):
+        assert main(argv) == 2
+        err = capsys.readouterr().err
+        assert err.startswith("tddob: error: --mhat-scale (alpha M̂): expected entries below "
+                              "1e100"), err

@@ -255,7 +255,7 @@ _FLAGS = {"reference.q_start": "--q-start", "reference.q_goal": "--q-goal",
           "disturbance.value": "--disturbance-step", "locked_joints": "--lock",
           "package_dirs": "--package-dir", "mhat_scale": "--mhat-scale", "Kp": "--Kp",
           "Kd": "--Kd", "tau_rate_limit": "--tau-rate-limit", "jitter": "--jitter",
-          "missed_cycles": "--missed-cycles"}
+          "missed_cycles": "--missed-cycles", "scaled(Mhat)": "--mhat-scale (alpha M̂)"}
 
 
 def flag_names(e: Exception) -> Exception:
