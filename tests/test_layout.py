@@ -89,10 +89,12 @@ def test_the_toolkit_never_imports_the_paper(module: str) -> None:
     assert not bad, f"{module} reaches the paper's reproduction: {bad}"
 
 
+BASE = ("tddob.errors", "tddob.io", "tddob._validate", "tddob._input")
+
+
 def test_base_modules_import_nothing_above_them() -> None:
-    for base in ("tddob.errors", "tddob.io", "tddob._validate"):
-        above = sorted(m for m in _reach(base) if m not in ("tddob.errors", "tddob.io",
-                                                           "tddob._validate"))
+    for base in BASE:
+        above = sorted(m for m in _reach(base) if m not in BASE)
         assert not above, f"{base} imports {above}"
 
 

@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any
 
 __all__ = ["atomic_path", "write_text", "write_bytes", "write_json", "current_umask",
-           "toml_loads", "progress_bar"]
+           "toml_module", "progress_bar"]
 
 _UMASK_LOCK = threading.Lock()
 
@@ -137,8 +137,9 @@ def progress_bar(total: int, enabled: bool, desc: str) -> Any:
     return tqdm_class()(total=total, desc=desc, unit="run", leave=False)
 
 
-def toml_loads(text: str, what: str) -> dict[str, Any]:
-    """Parse TOML text (tomllib, or tomli on Python 3.10); ``what`` names the file in errors."""
+def toml_module(what: str) -> Any:
+    """tomllib (or tomli on Python 3.10); ``what`` names the file in the error. Parsing
+    goes through :func:`tddob._input.toml_loads` (bounded depth and integers)."""
     try:
         import tomllib
     except ModuleNotFoundError:  # Python 3.10
@@ -150,9 +151,4 @@ def toml_loads(text: str, what: str) -> dict[str, Any]:
             raise DependencyMissingError(f"reading a {what} on Python 3.10 needs tomli "
                                          "(pip install 'tddob[dask]' or pip install tomli)"
                                          ) from e
-    try:
-        return tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
-        from tddob.errors import ConfigError
-
-        raise ConfigError(f"{what}: not valid TOML: {e}") from e
+    return tomllib

@@ -8,9 +8,12 @@ atomically (:mod:`tddob.io`); ``Result.load`` reads the ``.npz`` back exactly.
 
 from __future__ import annotations
 
+import contextlib
 import io as _io
 import json
+import os
 import zipfile
+from collections.abc import Iterator
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -48,31 +51,67 @@ MAX_RESULT_BYTES = 1024**3
 MAX_METADATA_DEPTH = 32
 
 
-def _check_archive(path: Path) -> None:
-    """Refuse an .npz whose members would decompress past MAX_RESULT_BYTES."""
-    if not zipfile.is_zipfile(path):
-        return  # np.load reports what it is (a bare .npy, garbage)
-    with zipfile.ZipFile(path) as zf:
-        total = sum(i.file_size for i in zf.infolist())
-        if total > MAX_RESULT_BYTES:
-            raise ValueError(f"it unpacks to {total / 1e9:.3g} GB, over the "
-                             f"{MAX_RESULT_BYTES / 1e9:.3g} GB limit")
-        meta = [i for i in zf.infolist() if i.filename.startswith(_META_KEY)]
-        if meta and meta[0].file_size > 16 * 1024**2:
-            raise ValueError(f"its metadata is {meta[0].file_size} bytes, over 16 MiB")
+def _check_archive(zf: zipfile.ZipFile) -> None:
+    """Refuse an .npz whose members would decompress past MAX_RESULT_BYTES, or whose
+    members are encrypted or compressed by a method zipfile cannot read."""
+    infos = zf.infolist()
+    total = sum(i.file_size for i in infos)
+    if total > MAX_RESULT_BYTES:
+        raise ValueError(f"it unpacks to {total / 1e9:.3g} GB, over the "
+                         f"{MAX_RESULT_BYTES / 1e9:.3g} GB limit")
+    for i in infos:
+        if i.flag_bits & 0x1:
+            raise ValueError(f"member {i.filename!r} is encrypted")
+        if i.compress_type not in (zipfile.ZIP_STORED, zipfile.ZIP_DEFLATED, zipfile.ZIP_BZIP2,
+                                   zipfile.ZIP_LZMA):
+            raise ValueError(f"member {i.filename!r} uses compression method "
+                             f"{i.compress_type}, which is not read")
+        if i.filename.startswith(_META_KEY) and i.file_size > 16 * 1024**2:
+            raise ValueError(f"its metadata is {i.file_size} bytes, over 16 MiB")
 
 
-def _check_depth(obj: Any) -> None:
-    """Refuse metadata nested deeper than MAX_METADATA_DEPTH (iterative: no recursion)."""
-    stack = [(obj, 0)]
-    while stack:
-        x, d = stack.pop()
-        if d > MAX_METADATA_DEPTH:
-            raise ValueError(f"its metadata is nested deeper than {MAX_METADATA_DEPTH} levels")
-        if isinstance(x, dict):
-            stack.extend((v, d + 1) for v in x.values())
-        elif isinstance(x, list):
-            stack.extend((v, d + 1) for v in x)
+def _header_schema() -> Any:
+    from tddob import _input as inp
+
+    return inp.Table({"format": inp.Int(1, _FORMAT), "success": inp.Bool(),
+                      "message": inp.Str(max_len=1 << 20),
+                      "diverged_at": inp.AnyOf(inp.Null(), inp.Num(finite=False)),
+                      "metadata": inp.Table({}, extra=inp.Any_())},
+                     required=("success", "message", "diverged_at", "metadata"))
+
+
+#: what can go wrong inside an archive: zipfile's and numpy's own errors, an encrypted
+#: member (RuntimeError), an unknown method (NotImplementedError), a corrupt deflate /
+#: lzma / bzip2 stream, a garbled .npy header (tokenize / ast errors)
+def archive_errors() -> tuple[type[BaseException], ...]:
+    import bz2  # noqa: F401 - _bz2 raises OSError
+    import lzma
+    import tokenize
+    import zlib
+
+    return (OSError, EOFError, ValueError, TypeError, KeyError, zipfile.BadZipFile,
+            RuntimeError, NotImplementedError, zlib.error, lzma.LZMAError, tokenize.TokenError,
+            SyntaxError, OverflowError, RecursionError, MemoryError, IndexError, AttributeError,
+            ConfigError)
+
+
+@contextlib.contextmanager
+def open_npz(path: Path, what: str = "Result (.npz)") -> Iterator[Any]:
+    """``np.load`` of a regular file of bounded size (:func:`tddob._input.open_regular`),
+    checked as a zip (:func:`_check_archive`) before anything is decompressed; nothing is
+    unpickled. Errors inside are those of :func:`archive_errors`."""
+    from tddob import _input as inp
+
+    fd = inp.open_regular(path, what=what, max_bytes=MAX_RESULT_BYTES + (1 << 24))
+    with os.fdopen(fd, "rb") as f:
+        if not zipfile.is_zipfile(f):
+            raise ValueError("not an .npz archive (a zip of .npy arrays)")
+        f.seek(0)
+        with zipfile.ZipFile(f) as zf:
+            _check_archive(zf)
+        f.seek(0)
+        with np.load(f, allow_pickle=False) as z:
+            yield z
 
 
 @dataclass(eq=False)
@@ -261,36 +300,40 @@ class Result:
                 (truncated, corrupt, pickled objects, wrong metadata); the message names
                 the file and what is wrong. Nothing in the file is unpickled.
         """
+        from tddob import _input as inp
+
         if not isinstance(path, (str, Path)):
             raise ConfigError(f"path: expected a file path, got {type(path).__name__}")
         path = Path(path)
-        if not path.is_file():
-            raise ConfigError(f"path: no such file {str(path)!r}")
+        label = inp.label_of(path)
+        # missing, a folder, a FIFO, a device, too large: said as such (then read below)
+        os.close(inp.open_regular(path, what="file", label=f"path: {label}",
+                                  max_bytes=MAX_RESULT_BYTES + (1 << 24)))
+        member = None
         try:
-            _check_archive(path)
-            with np.load(path, allow_pickle=False) as z:
-                if not hasattr(z, "files"):
-                    raise ValueError("a bare .npy array, not an .npz archive")
+            with open_npz(path) as z:
                 if _META_KEY not in z.files:
                     raise ValueError("no metadata")
-                header = json.loads(str(z[_META_KEY]))
-                _check_depth(header)
-                if not isinstance(header, dict) or not {"metadata", "success", "message",
-                                                        "diverged_at"} <= set(header):
-                    raise ValueError("its metadata is not a Result header")
-                arrays: dict[str, Any] = {name: z[name] if name in z.files else None
-                                          for name in ARRAY_FIELDS}
+                member = _META_KEY + ".npy"
+                header = inp.json_loads(str(z[_META_KEY]), "its metadata",  # seeds: 128 bits
+                                        max_depth=MAX_METADATA_DEPTH, max_int_bits=1024)
+                inp.validate(_header_schema(), header, "metadata header")
+                arrays: dict[str, Any] = {}
+                for name in ARRAY_FIELDS:
+                    member = name + ".npy"
+                    arrays[name] = z[name] if name in z.files else None
+                member = None
             diverged_at = header["diverged_at"]
             if diverged_at is not None:
                 diverged_at = float(diverged_at)
-            return cls(**arrays, metadata=header["metadata"], success=bool(header["success"]),
-                       message=str(header["message"]), diverged_at=diverged_at)
-        except (OSError, EOFError, ValueError, TypeError, KeyError, zipfile.BadZipFile,
-                ConfigError, RecursionError, MemoryError) as e:
+            return cls(**arrays, metadata=header["metadata"], success=header["success"],
+                       message=header["message"], diverged_at=diverged_at)
+        except archive_errors() as e:
             # json.JSONDecodeError and numpy's pickle refusal are ValueErrors
             text = " ".join(str(e).split())[:160]
-            raise ConfigError(f"path: {path.name} is not a tddob Result, or not readable "
-                              f"({type(e).__name__}: {text})") from e
+            where = f", member {member}" if member else ""
+            raise ConfigError(f"path: {label} is not a tddob Result, or not readable{where} "
+                              f"({type(e).__name__}: {text})") from None
 
     def equals(self, other: Result) -> bool:
         """Exact equality of every array (NaN = NaN), the metadata and the flags."""

@@ -28,9 +28,15 @@ and the benchmark build their runs here, with **one set of defaults** (:data:`DE
   joint), everywhere: the CLI, sweeps (an error row), Python. ``"warn"`` or ``"ignore"``
   runs them anyway.
 
-Values are validated where they are used (the Plant, the controller, ``simulate``), so
-a bad value gets the same one-line error whichever surface it came from; only the
-structure is checked here (unknown keys, malformed tables). ``from_dict`` accepts the
+A Scenario is checked once, at the boundary, against one declared schema
+(:data:`SCHEMA`, built of :mod:`tddob._input`'s specs over :mod:`tddob._validate`'s
+validators): every key's type, and its range where the range does not depend on the
+robot (T, duration, bounds, counts, friction and noise >= 0, ...); what depends on the
+robot (a vector's length, joint limits, M̂'s size) is checked where it is used. A dict
+from Python goes through the same bounds as a file (nesting depth, integer width,
+string keys). :func:`normalise` alone (what a sweep does to every case before running
+it) checks the structure only: a case whose values are invalid is an error row, not a
+sweep that stops. ``from_dict`` accepts the
 shortcuts ``K`` / ``D`` (into ``params``), ``friction = "paper"``, ``reference =
 "paper"`` and ``payload = 0.5`` (kg at the last frame).
 """
@@ -40,6 +46,7 @@ from __future__ import annotations
 import copy
 import json
 import math
+import re
 import warnings
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field, fields
@@ -48,11 +55,14 @@ from typing import Any
 
 import numpy as np
 
+from tddob import _input as inp
+from tddob import _validate as val
 from tddob.errors import ConfigError, ReferenceLimitError, closest_first
 
 __all__ = ["Scenario", "BuiltScenario", "DEFAULTS", "REFERENCE_KINDS", "normalise",
            "canonical_json", "default_start", "default_goal", "CHECK_REFERENCE",
-           "parse_controller", "controller_label", "mhat_of", "save_run"]
+           "parse_controller", "controller_label", "mhat_of", "save_run", "SCHEMA", "validate",
+           "to_toml"]
 
 #: every key of a scenario with its default (``robot`` has none: it is required); the
 #: one set of defaults, read from :class:`Scenario`'s fields (filled in at the end of the module)
@@ -76,6 +86,9 @@ _DISTURBANCE = {
 }
 _METRICS = {"t_start": 0.0, "ss_window": 0.5}
 _INT_KEYS = {"seed", "substeps", "counts_per_rev", "log_every"}
+#: the keywords of ``controllers.build`` that a scenario sets itself (never ``params``)
+_BUILD_KEYS = {"Kp": "Kp", "Kd": "Kd", "T": "T", "tau_limit": "controller_tau_limit",
+               "Mhat": "mhat", "nv": "", "robot": "", "name": "controller"}
 #: what a reference outside the joint limits does (the one policy: refuse it)
 CHECK_REFERENCE = ("error", "warn", "ignore")
 #: the loop strategies of :func:`tddob.simulate` (``loop=``)
@@ -202,6 +215,7 @@ def normalise(case: Mapping[str, Any]) -> dict[str, Any]:
     """
     if not isinstance(case, Mapping):
         raise ConfigError(f"case: expected a table of parameters, got {type(case).__name__}")
+    inp.check_tree(case, "")  # depth, self-reference, integer width, string keys
     _unknown("", case, [*DEFAULTS, *_PARAM_SHORTCUTS])
     if case.get("robot") is None:
         raise ConfigError("robot: every case needs a robot (a catalog name or a URDF path)")
@@ -232,6 +246,13 @@ def normalise(case: Mapping[str, Any]) -> dict[str, Any]:
             if info is not None and key in info.params:
                 params[key] = case[key]
             # a controller without K / D: dropped, so a grid over K runs PD once
+    clash = sorted(set(params) & set(_BUILD_KEYS))
+    if clash:
+        own = _BUILD_KEYS[clash[0]]
+        raise ConfigError(f"{clash[0]}: not a parameter of controller {out['controller']!r} "
+                          "(given in params or NAME:KEY=VALUE); "
+                          + (f"set the scenario's {own} instead" if own else
+                             "tddob sets it from the robot"))
     if info is not None:
         params = {**copy.deepcopy(dict(info.params)), **params}
     out["params"] = params
@@ -251,6 +272,126 @@ def normalise(case: Mapping[str, Any]) -> dict[str, Any]:
     if out["loop"] not in LOOPS:
         raise ConfigError(f"loop: expected one of {', '.join(LOOPS)}; got {out['loop']!r}")
     return _canon(out)  # type: ignore[no-any-return]
+
+
+# ------------------------------------------------------------------------ schema
+def _schema() -> inp.Table:
+    """The one declared schema of a normalised scenario (see the module docstring)."""
+    num = inp.Num(finite=False)  # any number: its use decides (a per-joint check, ...)
+    vec = inp.Vec(num)  # a number or one per joint
+    nonneg = inp.Vec(inp.Num(0.0))
+    positive = inp.Vec(inp.Num(0.0, strict=True))
+    opt = lambda spec: inp.AnyOf(inp.Null(), spec)  # noqa: E731
+    nums = inp.Vec(num, scalar=False)
+    time = inp.Num()
+    reference = inp.Kinded({
+        "step": inp.Table({"q_start": opt(vec), "q_goal": opt(vec), "t0": time}),
+        "quintic": inp.Table({"q_start": opt(vec), "q_goal": opt(vec), "t0": time,
+                              "move_time": inp.Num(checker=val.positive_scalar)}),
+        "trapezoidal": inp.Table({"q_start": opt(vec), "q_goal": opt(vec), "t0": time,
+                                  "v_max": positive, "a_max": positive}),
+        "sinusoid": inp.Table({"q_start": opt(vec), "amplitude": vec, "freq": nonneg}),
+    }, "step")
+    disturbance = inp.Kinded({
+        "step": inp.Table({"value": vec, "t0": time}),
+        "sinusoid": inp.Table({"amplitude": vec, "freq": nonneg, "phase": vec, "offset": vec}),
+    }, "step")
+    param = inp.AnyOf(num, inp.Bool(), inp.Str(), nums, inp.Mat(), inp.Null())
+    return inp.Table({
+        "robot": inp.Str(nonempty=True),
+        "package_dirs": inp.ListOf(inp.Str(nonempty=True)),
+        "locked_joints": inp.ListOf(inp.Str(nonempty=True)),
+        "controller": inp.Str(nonempty=True),
+        "params": inp.Table({}, extra=param),
+        "Kp": vec, "Kd": vec,
+        "T": inp.Num(checker=val.sampling_time),
+        "duration": inp.Num(checker=val.positive_scalar),
+        "mhat": inp.AnyOf(inp.Str(nonempty=True), inp.Mat()),
+        "mhat_scale": inp.AnyOf(inp.Num(0.0, strict=True), inp.Str(("tde_safe",))),
+        "friction": opt(inp.Table({"Fc": nonneg, "Fv": nonneg,
+                                   "smooth_velocity": opt(inp.Num(0.0, strict=True))})),
+        "payload": opt(inp.Table({"mass": inp.Num(0.0), "frame": opt(inp.Str()),
+                                  "com": inp.Vec(inp.Num(), scalar=False)})),
+        "reference": reference,
+        "noise": opt(inp.Table({"position": vec, "velocity": vec,  # ranges: the Sensors'
+                                "acceleration": vec,
+                                "counts_per_rev": opt(inp.Int(1)),
+                                "velocity_from_position": inp.Bool()})),
+        "seed": inp.Int(0),
+        "tau_limit": inp.AnyOf(inp.Str(("urdf", "none")), positive),
+        "controller_tau_limit": opt(positive),
+        "disturbance": opt(disturbance),
+        "substeps": inp.AnyOf(inp.Int(1, val.MAX_STEPS), inp.Str(("auto",))),
+        "integrator": inp.Str(("euler", "rk4")),
+        "q_bound": inp.Num(0.0, strict=True, finite=False),
+        "v_bound": inp.Num(0.0, strict=True, finite=False),
+        "log_every": inp.Int(1, val.MAX_STEPS),
+        "check_reference": inp.Str(CHECK_REFERENCE),
+        "loop": inp.Str(LOOPS),
+        "metrics": inp.Table({"t_start": inp.Num(0.0), "ss_window": inp.Num(0.0, strict=True)}),
+    }, required=("robot",))
+
+
+#: the declared schema of a scenario (:func:`validate`); a sweep case is checked against
+#: it when it is built, so a bad value is that case's error row
+SCHEMA = _schema()
+
+
+def validate(case: Mapping[str, Any]) -> dict[str, Any]:
+    """The normalised case, checked against :data:`SCHEMA` (one ConfigError line)."""
+    norm = normalise(case)
+    inp.validate(SCHEMA, norm)
+    return norm
+
+
+# ----------------------------------------------------------------------- TOML text
+_BARE = re.compile(r"^[A-Za-z0-9_-]+$")
+
+
+def _toml_key(k: str) -> str:
+    return k if _BARE.match(k) else _toml_str(k)
+
+
+def _toml_str(x: str) -> str:
+    return json.dumps(x, ensure_ascii=False).replace("\x7f", "\\u007f")  # DEL: TOML escapes it
+
+
+def _toml_value(x: Any, where: str) -> str:
+    if isinstance(x, bool):
+        return "true" if x else "false"
+    if isinstance(x, str):
+        return _toml_str(x)
+    if isinstance(x, int):
+        return str(x)
+    if isinstance(x, float):
+        if not math.isfinite(x):
+            return "nan" if math.isnan(x) else ("inf" if x > 0 else "-inf")
+        return repr(x)
+    if isinstance(x, (list, tuple)):
+        return "[" + ", ".join(_toml_value(v, where) for v in x) + "]"
+    if isinstance(x, Mapping):
+        return "{" + ", ".join(f"{_toml_key(k)} = {_toml_value(v, where)}"
+                               for k, v in x.items() if v is not None) + "}"
+    raise ConfigError(f"{where}: {type(x).__name__} has no TOML spelling")
+
+
+def to_toml(data: Mapping[str, Any]) -> str:
+    """A scenario's dict as TOML text (None left out: TOML has no null; every key that may
+    be None defaults to None, so the meaning is kept); ``tomllib`` reads it back equal."""
+    head, tables = [], []
+    for k, v in data.items():
+        if v is None:
+            continue
+        if isinstance(v, Mapping):
+            tables.append((k, v))
+        else:
+            head.append(f"{_toml_key(k)} = {_toml_value(v, k)}")
+    out = head
+    for k, v in tables:
+        out += ["", f"[{_toml_key(k)}]"]
+        out += [f"{_toml_key(kk)} = {_toml_value(vv, f'{k}.{kk}')}" for kk, vv in v.items()
+                if vv is not None]
+    return "\n".join(out) + "\n"
 
 
 # ---------------------------------------------------------------- start and goal
@@ -507,7 +648,7 @@ class Scenario:
     metrics: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        norm = normalise({f.name: getattr(self, f.name) for f in fields(self)})
+        norm = validate({f.name: getattr(self, f.name) for f in fields(self)})
         for k, v in norm.items():
             object.__setattr__(self, k, v)
 
@@ -537,31 +678,33 @@ class Scenario:
         return canonical_json(self.to_dict())
 
     @classmethod
-    def from_json(cls, text: str) -> Scenario:
-        try:
-            data = json.loads(text)
-        except json.JSONDecodeError as e:
-            raise ConfigError(f"scenario: not valid JSON ({e})") from e
-        return cls.from_dict(data)
+    def from_json(cls, text: str, *, label: str = "scenario") -> Scenario:
+        """From JSON text (bounded depth and integers, :mod:`tddob._input`)."""
+        if not isinstance(text, str):
+            raise ConfigError(f"text: expected JSON text, got {type(text).__name__}")
+        return cls.from_dict(inp.json_loads(text, label))
 
     @classmethod
     def load(cls, path: str | Path) -> Scenario:
-        """From a ``.json`` file or a ``.toml`` file (a table of the scenario's keys)."""
-        p = Path(path)
-        try:
-            text = p.read_text(encoding="utf-8")
-        except OSError as e:
-            raise ConfigError(f"scenario: cannot read {p}: {e.strerror or e}") from e
-        if p.suffix == ".toml":
-            from tddob.io import toml_loads
+        """From a ``.toml`` file (a table of the scenario's keys) or JSON (any other suffix).
 
-            return cls.from_dict(toml_loads(text, "scenario file"))
-        return cls.from_json(text)
+        Only a regular UTF-8 file of at most 16 MiB is read (:mod:`tddob._input`).
+        """
+        if not isinstance(path, (str, Path)):
+            raise ConfigError(f"path: expected a file path, got {type(path).__name__}")
+        text = inp.read_text(path, what="scenario")
+        label = inp.label_of(path)
+        if Path(path).suffix.lower() == ".toml":
+            return cls.from_dict(inp.toml_loads(text, label))
+        return cls.from_json(text, label=label)
 
     def save(self, path: str | Path) -> Path:
-        """Write the scenario as JSON (atomically); :meth:`load` reads it back."""
-        from tddob.io import write_json
+        """Write the scenario (atomically): TOML for a ``.toml`` path, JSON otherwise;
+        :meth:`load` reads either back equal."""
+        from tddob.io import write_json, write_text
 
+        if Path(path).suffix.lower() == ".toml":
+            return Path(write_text(path, to_toml(self.to_dict(drop_none=True))))
         return Path(write_json(path, self.to_dict()))
 
     @property

@@ -10,8 +10,6 @@ file is refused (exit 2) unless --force is given.
 from __future__ import annotations
 
 import argparse
-import json
-import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -140,11 +138,11 @@ def _load_result(path: Path) -> Any:
             return Result.load(path)
         except ConfigError as e:  # not a saved Result: try a plain npz of t and q
             first = e
-    from tddob.result import _check_archive, _check_depth
+    from tddob import _input as inp
+    from tddob.result import MAX_METADATA_DEPTH, archive_errors, open_npz
 
     try:
-        _check_archive(path)  # the size bound holds for plain archives too
-        with np.load(path, allow_pickle=False) as z:
+        with open_npz(path, "result (.npz)") as z:  # the bounds hold for plain archives too
             is_result = hasattr(z, "files") and "__metadata_json__" in z.files
             if is_result and first is not None:  # a Result that Result.load refused
                 raise first
@@ -155,12 +153,13 @@ def _load_result(path: Path) -> Any:
             meta: dict[str, Any] = {}
             if "metadata" in z.files:
                 try:
-                    meta = json.loads(str(z["metadata"]))
-                    _check_depth(meta)
-                except (ValueError, RecursionError):
+                    meta = inp.json_loads(str(z["metadata"]), "metadata",
+                                          max_depth=MAX_METADATA_DEPTH)
+                except ConfigError:
                     meta = {}
+                meta = meta if isinstance(meta, dict) else {}
             return _NpzResult(np.asarray(z["t"]), np.asarray(z["q"]), meta)
-    except (OSError, EOFError, ValueError, KeyError, zipfile.BadZipFile) as e:
+    except archive_errors() as e:
         if isinstance(e, ConfigError):
             raise
         if first is not None:

@@ -30,7 +30,6 @@ import math
 import os
 import posixpath
 import re
-import stat
 import sys
 import tempfile
 import threading
@@ -43,6 +42,7 @@ from typing import Any
 
 import numpy as np
 
+from tddob._input import PATH_CHARS, decode_utf8, label_of, read_bytes
 from tddob.errors import (
     ConfigError,
     FloatingBaseError,
@@ -175,16 +175,6 @@ def _short(text: Any, n: int = 60) -> str:
     return repr(s)
 
 
-#: messages show a path whole up to this many characters (Linux's PATH_MAX); only a
-#: hostile, longer one is cut
-PATH_CHARS = 4096
-
-
-def _label_of(path: Path) -> str:
-    s = str(path)
-    return _short(s, PATH_CHARS)[1:-1] if (len(s) > PATH_CHARS or not s.isprintable()) else s
-
-
 def read_urdf(path_or_xml: str | bytes | os.PathLike[str]) -> UrdfSource:
     """Read a URDF from a path, or take it as text (a string or bytes starting with ``<``).
 
@@ -205,7 +195,7 @@ def read_urdf(path_or_xml: str | bytes | os.PathLike[str]) -> UrdfSource:
         raw, path, label = path_or_xml.encode("utf-8", "surrogatepass"), None, "<string>"
     elif isinstance(path_or_xml, (str, os.PathLike)):
         path = Path(path_or_xml)
-        label = _label_of(path)
+        label = label_of(path)
         raw = _read_file(path, label)
     else:
         raise ConfigError(f"path_or_xml: expected a URDF path or its XML text, got "
@@ -214,38 +204,9 @@ def read_urdf(path_or_xml: str | bytes | os.PathLike[str]) -> UrdfSource:
 
 
 def _read_file(path: Path, label: str) -> bytes:
-    flags = os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0)
-    try:
-        fd = os.open(path, flags)  # O_NONBLOCK: opening a FIFO must not hang
-    except (FileNotFoundError, NotADirectoryError):
-        raise URDFNotFoundError(f"{label}: no such URDF file") from None
-    except (OSError, ValueError) as e:  # permissions, name too long, NUL byte, ...
-        why = e.strerror if isinstance(e, OSError) and e.strerror else str(e)
-        raise URDFNotFoundError(f"{label}: cannot open the URDF ({why})") from None
-    try:
-        st = os.fstat(fd)
-        if not stat.S_ISREG(st.st_mode):
-            raise URDFNotFoundError(f"{label}: not a regular file")
-        if st.st_size > MAX_URDF_BYTES:
-            raise URDFParseError(
-                f"{label}: file is {st.st_size} bytes, over the {MAX_URDF_BYTES}-byte limit")
-        os.set_blocking(fd, True)
-        chunks, total = [], 0
-        while True:
-            chunk = os.read(fd, 1 << 20)
-            if not chunk:
-                break
-            chunks.append(chunk)
-            total += len(chunk)
-            if total > MAX_URDF_BYTES:  # it grew while we read it
-                raise URDFParseError(f"{label}: file is over the {MAX_URDF_BYTES}-byte limit")
-        return b"".join(chunks)
-    except (URDFNotFoundError, URDFParseError):  # URDFNotFoundError is an OSError too
-        raise
-    except OSError as e:
-        raise URDFNotFoundError(f"{label}: cannot read the URDF ({e.strerror})") from None
-    finally:
-        os.close(fd)
+    """The one bounded reader of every input file (:mod:`tddob._input`), with URDF errors."""
+    return read_bytes(path, what="URDF", max_bytes=MAX_URDF_BYTES, label=label,
+                      missing=URDFNotFoundError, invalid=URDFParseError)
 
 
 def _decode(raw: bytes, path: Path | None, label: str) -> UrdfSource:
@@ -253,12 +214,7 @@ def _decode(raw: bytes, path: Path | None, label: str) -> UrdfSource:
         raise URDFParseError(f"{label}: text is {len(raw)} bytes, over the {MAX_URDF_BYTES} limit")
     if not raw.strip():
         raise URDFParseError(f"{label}: empty file")
-    try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError as e:
-        raise URDFParseError(f"{label}: not UTF-8 text ({e.reason} at byte {e.start})") from None
-    if text.startswith("\ufeff"):
-        text = text[1:]
+    text = decode_utf8(raw, label, what="URDF", error=URDFParseError)
     if _DTD.search(text):
         raise URDFParseError(
             f"{label}: <!DOCTYPE>/<!ENTITY> declarations are refused (a URDF needs none)")

@@ -28,8 +28,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from tddob import _input as inp
 from tddob.errors import ConfigError
-from tddob.io import toml_loads
 from tddob.scenario import (
     _PARAM_SHORTCUTS,
     DEFAULTS,
@@ -40,7 +40,11 @@ from tddob.scenario import (
 )
 
 __all__ = ["CASE_KEYS", "REFERENCE_KINDS", "normalise_case", "case_id", "canonical_json",
-           "expand", "Sweep", "load_sweep", "flatten_case", "ALIASES"]
+           "expand", "Sweep", "load_sweep", "flatten_case", "ALIASES", "MAX_CASES", "count_cases"]
+
+#: the most cases one sweep may have; counted before anything is expanded (a grid of
+#: 1e9 points is refused at once, with its count, instead of filling the memory)
+MAX_CASES = 100_000
 
 #: a case's keys and defaults: a sweep case is a :class:`~tddob.scenario.Scenario`'s dict
 CASE_KEYS = DEFAULTS
@@ -71,6 +75,14 @@ def flatten_case(case: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
 
 
 # --------------------------------------------------------------------------- grids
+def count_cases(grid: Mapping[str, Sequence[Any]], explicit: Sequence[Any]) -> int:
+    """How many raw cases ``expand`` would make (computed, never expanded)."""
+    n = max(len(explicit), 1)
+    for values in grid.values():
+        n *= len(values) if isinstance(values, (list, tuple)) else 1
+    return n
+
+
 def _set_path(d: dict[str, Any], path: str, value: Any) -> None:
     """d["a"]["b"] = value for path "a.b" (creating tables; a string value is replaced)."""
     keys = path.split(".")
@@ -103,10 +115,17 @@ def expand(base: Mapping[str, Any] | None = None, grid: Mapping[str, Sequence[An
     explicit = list(cases) if cases else [{}]
     for axis, values in grid.items():
         if not isinstance(values, (list, tuple)) or not values:
-            raise ConfigError(f"grid.{axis}: expected a non-empty list of values, got {values!r}")
+            raise ConfigError(f"grid.{axis}: expected a non-empty list of values, got "
+                              f"{inp.short(values)}")
         root = axis.split(".")[0]
         if root not in CASE_KEYS and root not in _PARAM_SHORTCUTS:
             _unknown("grid.", [root], [*CASE_KEYS, *_PARAM_SHORTCUTS])
+    n = count_cases(grid, explicit)
+    if n > MAX_CASES:
+        sizes = " x ".join(str(len(v)) for v in grid.values())
+        raise ConfigError(f"grid: {n} cases ({len(explicit)} case(s) x {sizes or '1'}), over "
+                          f"the {MAX_CASES}-case limit of one sweep; split it into sweeps "
+                          "(one store takes many)")
     for i, c in enumerate(explicit):
         if not isinstance(c, Mapping):
             raise ConfigError(f"cases[{i}]: expected a table, got {c!r}")
@@ -241,12 +260,10 @@ class Sweep:
 
 def load_sweep(path: str | Path) -> Sweep:
     """Read a sweep TOML file (see docs/sweeps.md); its name defaults to the file stem."""
+    if not isinstance(path, (str, Path)):
+        raise ConfigError(f"path: expected a sweep file path, got {type(path).__name__}")
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as e:
-        raise ConfigError(f"sweep file: cannot read {p}: {e.strerror or e}") from e
-    config = toml_loads(text, "sweep file")
+    config = inp.toml_loads(inp.read_text(p, what="sweep"), inp.label_of(p))
     config.setdefault("sweep", {})
     if isinstance(config["sweep"], dict):
         config["sweep"].setdefault("name", p.stem)

@@ -1,0 +1,269 @@
+"""The front door (tddob._input) and the file kinds behind it: each kind of failure of
+issue 24 is refused in one ConfigError line naming the file (and the member or key)."""
+
+from __future__ import annotations
+
+import math
+import os
+import struct
+import zipfile
+
+import numpy as np
+import pytest
+
+from tddob import _input as inp
+from tddob.errors import ConfigError
+from tddob.result import Result
+from tddob.scenario import Scenario
+
+
+def _one_line(info: pytest.ExceptionInfo[BaseException], *needles: str) -> str:
+    text = str(info.value)
+    assert "\n" not in text, text
+    for n in needles:
+        assert n in text, text
+    return text
+
+
+# ------------------------------------------------------------------ the reader
+@pytest.mark.parametrize("make", ["fifo", "zero", "urandom", "folder", "missing", "big"])
+def test_only_bounded_regular_files_are_read(tmp_path, make: str) -> None:
+    p = tmp_path / "x.json"
+    if make == "fifo":
+        os.mkfifo(p)  # opening it for reading would block: refused without blocking
+    elif make in ("zero", "urandom"):
+        os.symlink(f"/dev/{make}", p)  # the symlink is followed, the device refused
+    elif make == "folder":
+        p.mkdir()
+    elif make == "big":
+        p.write_bytes(b" " * 2000)
+    want = {"fifo": "a FIFO", "zero": "a device", "urandom": "a device", "folder": "a folder",
+            "missing": "no such scenario file", "big": "over the 1000-byte limit"}[make]
+    with pytest.raises(ConfigError) as info:
+        inp.read_text(p, what="scenario", max_bytes=1000)
+    _one_line(info, str(p), want)
+
+
+def test_text_is_utf8_or_refused_with_the_offset(tmp_path) -> None:
+    p = tmp_path / "s.toml"
+    p.write_bytes(b'robot = "two_link"\n# \xff\xfe\n')
+    with pytest.raises(ConfigError) as info:
+        inp.read_text(p, what="scenario")
+    _one_line(info, "not UTF-8", "at byte 21")
+
+
+@pytest.mark.parametrize("kind", ["json", "toml"])
+def test_depth_and_integer_width_are_bounded_before_parsing(kind: str) -> None:
+    parse = inp.json_loads if kind == "json" else inp.toml_loads
+    deep = ("[" * 5000 + "]" * 5000) if kind == "json" else "a = " + "[" * 5000 + "]" * 5000
+    with pytest.raises(ConfigError) as info:
+        parse(deep, "f")
+    _one_line(info, "nested deeper than 64")
+    for digits in (400, 5000):
+        text = ("9" * digits) if kind == "json" else "a = " + "9" * digits
+        with pytest.raises(ConfigError) as info:
+            parse(text, "f")
+        _one_line(info, "f:")
+
+
+def test_tree_check_is_iterative_and_names_the_key() -> None:
+    loop: dict = {"a": 1}
+    loop["b"] = loop
+    with pytest.raises(ConfigError, match="self-referential"):
+        inp.check_tree(loop, "case")
+    with pytest.raises(ConfigError, match=r"^case: x\.y: expected string keys"):
+        inp.check_tree({"x": {"y": {3: 1}}}, "case")
+    with pytest.raises(ConfigError, match=r"^case: k\[1\]: expected an integer below 2\*\*64"):
+        inp.check_tree({"k": [1, 10**400]}, "case")
+
+
+def test_the_specs_say_key_expected_and_got() -> None:
+    spec = inp.Table({"T": inp.Num(0.0, strict=True), "n": inp.Int(1, 9),
+                      "mode": inp.Str(("a", "b")), "v": inp.Vec()}, required=("T",))
+    cases = [({}, "T: required"), ({"T": -1}, "T: expected a finite number > 0, got -1.0"),
+             ({"T": "x"}, "T: expected a number, got 'x'"),
+             ({"T": 1, "n": True}, "n: expected an integer in [1, 9], got True"),
+             ({"T": 1, "mode": "c"}, "mode: expected one of 'a', 'b', got 'c'"),
+             ({"T": 1, "v": {}}, "v: expected a number or a list of numbers, got {}"),
+             ({"T": 1, "tt": 1}, "tt: unknown key; known (closest first): ")]
+    for value, message in cases:
+        with pytest.raises(ConfigError) as info:
+            inp.validate(spec, value)
+        assert str(info.value).startswith(message), (value, str(info.value))
+
+
+# ------------------------------------------------------------------ scenarios
+@pytest.mark.parametrize("bad, needle", [
+    ({"Kp": {}}, "Kp: expected a number or a list of numbers, got {}"),
+    ({"friction": {"Fc": "a"}}, "friction.Fc: expected a number or a list of numbers"),
+    ({"controller_tau_limit": "x"}, "controller_tau_limit: expected none or a number"),
+    ({1: 2}, "expected string keys, got the key 1 (int)"),
+    ({"controller": "pd:Kp=80"}, "Kp: not a parameter of controller 'pd'"),
+    ({"params": {"T": 1.0}, "controller": "stddob"}, "T: not a parameter of controller"),
+    ({"seed": 10**400}, "seed: expected an integer below 2**64"),
+    ({"seed": 10**5000}, "seed: expected an integer below 2**64"),
+    ({"Kd": 10**400}, "Kd: expected an integer below 2**64"),
+    ({"T": -1e-3}, "T: expected a finite number > 0"),
+    ({"log_every": 0}, "log_every: expected an integer in [1,"),
+    ({"metrics": {"t_start": -1.0}}, "metrics.t_start: expected a finite number >= 0"),
+    ({"reference": {"kind": "quintic", "move_time": 1e-300}}, None),
+])
+def test_from_dict_goes_through_the_schema(bad: dict, needle: str | None) -> None:
+    if needle is None:  # a tiny move time is a valid number: refused later, not here
+        Scenario.from_dict({"robot": "two_link", **bad})
+        return
+    with pytest.raises(ConfigError) as info:
+        Scenario.from_dict({"robot": "two_link", **bad})
+    _one_line(info, needle)
+
+
+def test_deep_and_self_referential_dicts_are_one_line() -> None:
+    x: list = []
+    for _ in range(5000):
+        x = [x]
+    with pytest.raises(ConfigError, match="nested deeper"):
+        Scenario.from_dict({"robot": "two_link", "Kp": x})
+    d: dict = {"robot": "two_link"}
+    d["params"] = d
+    with pytest.raises(ConfigError, match="self-referential"):
+        Scenario.from_dict(d)
+
+
+def test_scenario_toml_round_trip(tmp_path) -> None:
+    s = Scenario.from_dict({"robot": "two_link", "friction": "paper", "controller": "stddob:K=2",
+                            "mhat": [[1.0, 0.0], [0.0, 2.0]], "q_bound": math.inf,
+                            "reference": {"kind": "quintic", "q_goal": [0.3, 0.2]},
+                            "noise": {"position": 1e-4}, "payload": {"mass": 0.5},
+                            "locked_joints": [], "disturbance": {"kind": "sinusoid",
+                                                                 "amplitude": [1.0, 2.0]}})
+    p = s.save(tmp_path / "run.toml")
+    text = p.read_text()
+    assert not text.lstrip().startswith("{") and "[friction]" in text  # TOML, not JSON
+    assert Scenario.load(p) == s
+    assert Scenario.load(s.save(tmp_path / "run.json")) == s
+    assert Scenario.load(s.save(tmp_path / "run.TOML")) == s
+
+
+@pytest.mark.parametrize("content, needle", [
+    (b"\xff\xfe\x00", "not UTF-8"),
+    (b"[" * 5000, "nested deeper"),
+    (b'{"robot": "two_link", "seed": ' + b"9" * 5000 + b"}", "5000 digits"),
+    (b'{"robot": "two_link", "seed": ' + b"9" * 400 + b"}", "400 digits"),
+    (b'["robot"]', "expected a table of parameters"),
+    (b'{"robot": "two_link", "Kp": {}}', "Kp: expected a number"),
+])
+def test_scenario_files_refused_in_one_line(tmp_path, content: bytes, needle: str) -> None:
+    p = tmp_path / "s.json"
+    p.write_bytes(content)
+    with pytest.raises(ConfigError) as info:
+        Scenario.load(p)
+    _one_line(info, needle)
+
+
+def test_scenario_load_never_blocks_or_reads_a_device(tmp_path) -> None:
+    os.mkfifo(tmp_path / "f.toml")
+    os.symlink("/dev/zero", tmp_path / "z.json")
+    for name, why in (("f.toml", "a FIFO"), ("z.json", "a device")):
+        with pytest.raises(ConfigError) as info:
+            Scenario.load(tmp_path / name)
+        _one_line(info, name, why)
+
+
+# ------------------------------------------------------------------ results
+def _result(tmp_path) -> os.PathLike:
+    rng = np.random.default_rng(0)
+    from tddob.result import ARRAY_FIELDS
+
+    arrays = {"t": np.arange(20) * 1e-3, **{f: rng.standard_normal((20, 2))
+                                            for f in ARRAY_FIELDS[1:]}}
+    return Result(**arrays, metadata={"robot": "two_link"}).save(tmp_path / "r.npz")
+
+
+def _rezip(src, dst, *, method=zipfile.ZIP_STORED, patch=None) -> None:
+    """Copy an npz, each member with ``method`` (and a patch of t.npy's data)."""
+    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dst, "w") as zout:
+        for info in zin.infolist():
+            data = zin.read(info)
+            if patch is not None and info.filename == "t.npy":
+                data = patch(data)
+            zi = zipfile.ZipInfo(info.filename)
+            zi.compress_type = method
+            zout.writestr(zi, data)
+
+
+def _patch_headers(path, local: int, central: int, value: int) -> None:
+    """Write a 2-byte field into every local and central header of a zip."""
+    raw = bytearray(path.read_bytes())
+    for sig, off in ((b"PK\x03\x04", local), (b"PK\x01\x02", central)):
+        i = raw.find(sig)
+        while i >= 0:
+            raw[i + off:i + off + 2] = struct.pack("<H", value)
+            i = raw.find(sig, i + 4)
+    path.write_bytes(bytes(raw))
+
+
+def _corrupt_member(path, name: str) -> None:
+    with zipfile.ZipFile(path) as zf:
+        info = zf.getinfo(name)
+    raw = bytearray(path.read_bytes())
+    start = info.header_offset + 30 + len(info.filename.encode()) + len(info.extra)
+    for k in range(start + 4, start + min(info.compress_size, 60)):
+        raw[k] ^= 0x5A
+    path.write_bytes(bytes(raw))
+
+
+@pytest.mark.parametrize("damage, needle", [
+    ("encrypted", "is encrypted"),
+    ("method", "compression method 99"),
+    ("deflate", "member t.npy"),
+    ("lzma", "member t.npy"),
+    ("bzip2", "member t.npy"),
+    ("header", "member t.npy"),
+    ("meta-list", "metadata header.metadata: expected a table"),
+    ("meta-null", "metadata header.metadata: expected a table"),
+    ("meta-number", "metadata header: expected a table"),
+    ("meta-string", "metadata header.message: expected a string"),
+])
+def test_archive_and_header_errors_name_the_file_and_member(tmp_path, damage: str,
+                                                            needle: str) -> None:
+    import json
+
+    src = _result(tmp_path)
+    p = tmp_path / f"{damage}.npz"
+    if damage == "encrypted":  # the general-purpose flag's bit 0
+        _rezip(src, p)
+        _patch_headers(p, 6, 8, 0x1)
+    elif damage == "method":
+        _rezip(src, p)
+        _patch_headers(p, 8, 10, 99)
+    elif damage in ("deflate", "lzma", "bzip2"):
+        _rezip(src, p, method={"deflate": zipfile.ZIP_DEFLATED, "lzma": zipfile.ZIP_LZMA,
+                               "bzip2": zipfile.ZIP_BZIP2}[damage])
+        _corrupt_member(p, "t.npy")
+    elif damage == "header":  # a garbled .npy header dict
+        _rezip(src, p, patch=lambda d: d[:10] + b"{'descr': '<f8', 'shape': ((((" +
+               d[40:])
+    else:
+        header = {"format": 1, "success": True, "message": "", "diverged_at": None,
+                  "metadata": {}}
+        if damage == "meta-list":
+            header["metadata"] = [1, 2]
+        elif damage == "meta-null":
+            header["metadata"] = None
+        elif damage == "meta-string":
+            header["message"] = ["not", "text"]
+        text = json.dumps(header) if damage != "meta-number" else "5"
+        with np.load(src) as z:
+            arrays = {k: z[k] for k in z.files}
+        arrays["__metadata_json__"] = np.array(text)
+        np.savez(p, **arrays)
+    with pytest.raises(ConfigError) as info:
+        Result.load(p)
+    _one_line(info, p.name, needle)
+
+
+def test_result_load_never_blocks_on_a_fifo(tmp_path) -> None:
+    os.mkfifo(tmp_path / "f.npz")
+    with pytest.raises(ConfigError) as info:
+        Result.load(tmp_path / "f.npz")
+    _one_line(info, "f.npz", "a FIFO")
