@@ -117,6 +117,12 @@ def test_from_dict_goes_through_the_schema(bad: dict, needle: str | None) -> Non
     _one_line(info, needle)
 
 
+def test_the_schema_declares_every_scenario_key() -> None:
+    from tddob.scenario import DEFAULTS, SCHEMA
+
+    assert set(SCHEMA.fields) == set(DEFAULTS)
+
+
 def test_deep_and_self_referential_dicts_are_one_line() -> None:
     x: list = []
     for _ in range(5000):

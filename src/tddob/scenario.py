@@ -319,6 +319,10 @@ def _schema() -> inp.Table:
                                 "velocity_from_position": inp.Bool()})),
         "seed": inp.Int(0),
         "tau_limit": inp.AnyOf(inp.Str(("urdf", "none")), positive),
+        "tau_rate_limit": opt(positive),
+        "drive_gravity": inp.Bool(),
+        "jitter": inp.Num(0.0),
+        "missed_cycles": inp.Num(0.0),  # < 1: the Interface's (its message says why)
         "controller_tau_limit": opt(positive),
         "disturbance": opt(disturbance),
         "substeps": inp.AnyOf(inp.Int(1, val.MAX_STEPS), inp.Str(("auto",))),
