@@ -273,3 +273,120 @@ def test_result_load_never_blocks_on_a_fifo(tmp_path) -> None:
     with pytest.raises(ConfigError) as info:
         Result.load(tmp_path / "f.npz")
     _one_line(info, "f.npz", "a FIFO")
+
+
+# ------------------------------------------------------------------ sweeps and stores
+def test_a_huge_grid_is_refused_with_its_count_before_expansion(tmp_path) -> None:
+    import time
+
+    from tddob.sweep import load_sweep
+
+    p = tmp_path / "big.toml"
+    axis = "[" + ", ".join(str(i) for i in range(1000)) + "]"
+    p.write_text(f'[base]\nrobot = "two_link"\n[grid]\nT = {axis}\nKp = {axis}\nKd = {axis}\n')
+    t0 = time.perf_counter()
+    with pytest.raises(ConfigError) as info:
+        load_sweep(p)
+    assert time.perf_counter() - t0 < 5.0  # counted, not expanded (1e9 cases)
+    _one_line(info, "1000000000 cases", "100000-case limit")
+
+
+def test_sweep_files_are_read_by_the_front_door(tmp_path) -> None:
+    from tddob.sweep import load_sweep
+
+    (tmp_path / "bad.toml").write_bytes(b"[base]\nrobot = '\xff'\n")
+    os.mkfifo(tmp_path / "fifo.toml")
+    (tmp_path / "deep.toml").write_text("a = " + "[" * 3000 + "]" * 3000)
+    for name, needle in (("bad.toml", "not UTF-8"), ("fifo.toml", "a FIFO"),
+                         ("deep.toml", "nested deeper")):
+        with pytest.raises(ConfigError) as info:
+            load_sweep(tmp_path / name)
+        _one_line(info, name, needle)
+
+
+@pytest.mark.parametrize("kwargs, needle", [
+    ({"scheduler": "garbage"}, "--scheduler: expected a Dask scheduler address"),
+    ({"scheduler": "tcp://host:99999"}, "--scheduler: expected"),
+    ({"workers": 2**64}, "--workers: expected an integer in [1, 256]"),
+    ({"dask_local": -3}, "--dask-local: expected an integer >= 1, got -3"),
+    ({"dask_local": 0}, "--dask-local: expected an integer >= 1, got 0"),
+    ({"dask_local": True}, "--dask-local: expected an integer >= 1"),
+])
+def test_executor_options_are_checked_before_anything_starts(kwargs, needle: str) -> None:
+    from tddob.sweep import executor_for
+
+    with pytest.raises(ConfigError) as info:
+        with executor_for(**kwargs):
+            raise AssertionError("started")
+    _one_line(info, needle)
+
+
+def test_dask_scratch_space_lives_in_the_store_and_is_removed(tmp_path, monkeypatch) -> None:
+    import contextlib
+
+    from tddob.sweep import runner
+
+    seen = {}
+
+    @contextlib.contextmanager
+    def fake(address, *, n_workers=None, **kw):
+        seen.update(kw, n_workers=n_workers)
+        assert os.path.isdir(kw["local_directory"])
+        yield None
+
+    monkeypatch.setattr(runner, "dask_executor", fake)
+    with runner.executor_for(dask_local=1, scratch=tmp_path / "store"):
+        pass
+    assert seen["n_workers"] == 1
+    assert os.path.dirname(seen["local_directory"]) == str(tmp_path / "store")
+    assert not os.path.exists(seen["local_directory"])
+
+
+@pytest.mark.parametrize("manifest, needle", [
+    ("[]", "expected a table (a JSON object), got []"),
+    ("null", "expected a table (a JSON object), got None"),
+    ('{"format": 1, "parts": 5}', "parts: expected a list"),
+    ('{"format": 1, "sweeps": "x"}', "sweeps: expected a list"),
+    ('{"format": 1, "parts": [{"rows": 3}]}', "parts[0].file: required"),
+    ("{" * 5000, "nested deeper"),
+    (b"\xff{}", "not UTF-8"),
+])
+def test_a_malformed_manifest_is_one_line(tmp_path, manifest, needle: str) -> None:
+    from tddob.sweep import summarise
+
+    (tmp_path / "parts").mkdir()
+    m = tmp_path / "manifest.json"
+    m.write_bytes(manifest if isinstance(manifest, bytes) else manifest.encode())
+    with pytest.raises(ConfigError) as info:
+        summarise(tmp_path)
+    _one_line(info, "manifest.json", needle)
+
+
+def test_a_fifo_manifest_or_part_never_hangs(tmp_path) -> None:
+    from tddob.sweep import read_store, summarise
+
+    (tmp_path / "parts").mkdir()
+    os.mkfifo(tmp_path / "manifest.json")
+    with pytest.raises(ConfigError) as info:
+        summarise(tmp_path)
+    _one_line(info, "a FIFO")
+    os.unlink(tmp_path / "manifest.json")
+    os.mkfifo(tmp_path / "parts" / "part-000001-ab.parquet")
+    with pytest.warns(RuntimeWarning, match="a FIFO"):  # a damaged part: set aside
+        assert len(read_store(tmp_path)) == 0
+
+
+def test_a_bad_case_is_an_error_row_and_the_rest_of_its_task_runs(tmp_path) -> None:
+    from tddob.sweep import Sweep, read_store, run_sweep
+
+    sweep = Sweep.from_dict({"sweep": {"name": "s", "batch_size": 4, "analysis": False},
+                             "base": {"robot": "two_link", "duration": 0.02},
+                             "grid": {"metrics.t_start": [-1.0, 0.0], "Kp": [80.0, {}]}})
+    report = run_sweep(sweep, tmp_path / "st", progress=False)
+    assert (report.n_run, report.n_not_run, report.n_ok, report.n_error) == (4, 0, 1, 3)
+    df = read_store(tmp_path / "st")
+    msgs = set(df.loc[df.status == "error", "message"])
+    assert any("metrics.t_start: expected a finite number >= 0" in m for m in msgs), msgs
+    assert any("Kp: expected a number or a list of numbers" in m for m in msgs), msgs
+    again = run_sweep(sweep, tmp_path / "st", progress=False)  # done: error rows are rows
+    assert (again.n_skipped, again.n_run) == (4, 0)

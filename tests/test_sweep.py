@@ -382,3 +382,46 @@ def test_dry_run_table_spells_each_controller_as_every_surface_does() -> None:
     labels = [r["label"] for r in sw.table()]
     assert labels == ["pd", "stddob:K=1", "stddob:K=2"]  # PD has no K: run once; K varies
     assert [r["case_id"] for r in sw.table()] == list(sw.ids)
+
+
+# ------------------------------------------------------------ vectorised summary
+def _random_rows(n: int, seed: int) -> Any:
+    import math as _m
+    import random
+
+    import pandas as pd
+
+    rng = random.Random(seed)
+    rows = []
+    for i in range(n):
+        st = rng.choice(["ok", "ok", "diverged", "error"])
+        rows.append({"case_id": f"{i:016x}", "status": st, "T": rng.choice([1e-3, 2e-3, 5e-3]),
+                     "params.K": rng.choice([0.0, 1.0, 2.0, _m.nan]),
+                     "controller": rng.choice(["pd", "stddob"]), "seed": rng.choice([0, 1]),
+                     "duration": rng.choice([0.05, 3.0]),
+                     "pred_stable": rng.choice([True, False, None]),
+                     "pred_growth": rng.choice([0.1, 50.0, _m.nan]),
+                     "verdict": rng.choice(["settled", "growing", "error"]),
+                     "rms_error[j1]": rng.choice([0.1, 0.2, _m.nan]) if st == "ok" else _m.nan})
+    return pd.DataFrame(rows)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_vectorised_summary_equals_the_row_by_row_oracle(seed: int) -> None:
+    import summary_oracle as oracle
+    from tddob.sweep import summary as S
+
+    df = _random_rows(400, seed)
+    cols = ["T", "params.K", "controller", "seed", "duration"]
+    assert S._varying(df, cols) == oracle._varying(df, cols)
+    assert S._independent(df, cols) == oracle._independent(df, cols)
+    assert S._agreement(df) == oracle._agreement(df)
+    for keys in (["controller", "T", "params.K"], ["T"], []):
+        fast, slow = S._cell_rows(df, keys), oracle._cell_rows(df, keys)
+        assert len(fast) == len(slow)
+        for a, b in zip(fast, slow, strict=True):
+            assert a.keys() == b.keys()
+            for k in a:
+                same = a[k] == b[k] or (S._isnan(a[k]) and S._isnan(b[k])) or (
+                    isinstance(a[k], float) and math.isclose(a[k], b[k], rel_tol=1e-12))
+                assert same, (keys, k, a[k], b[k])

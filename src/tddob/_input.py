@@ -41,8 +41,8 @@ from tddob.errors import ConfigError, closest_first
 
 __all__ = ["PATH_CHARS", "MAX_TEXT_BYTES", "MAX_DEPTH", "MAX_NODES", "MAX_INT_BITS", "label_of",
            "open_regular", "read_bytes", "read_text", "decode_utf8", "check_tree",
-           "json_loads", "toml_loads", "Spec", "Any_", "Null", "Bool", "Str", "Num", "Int",
-           "Vec", "Mat", "ListOf", "AnyOf", "Table", "Kinded", "validate", "short"]
+           "json_loads", "json_value", "toml_loads", "Spec", "Any_", "Null", "Bool", "Str",
+           "Num", "Int", "Vec", "Mat", "ListOf", "AnyOf", "Table", "Kinded", "validate", "short"]
 
 #: the largest text file (scenario, sweep, manifest) read [bytes]
 MAX_TEXT_BYTES = 16 * 1024**2
@@ -252,6 +252,25 @@ def json_loads(text: str, label: str, *, max_depth: int = MAX_DEPTH,
     return data
 
 
+def json_value(text: str, where: str) -> Any:
+    """A value typed on a command line (``K=2``, ``K=[1,2]``, ``accel=sensor``): its JSON
+    value when it parses, else the text itself; nesting and integers bounded as in
+    :func:`json_loads` (``K=[[[[...`` and a 5000-digit ``K`` are one-line refusals)."""
+    import json
+
+    at = _count_depth(text, MAX_DEPTH)
+    if at is not None:
+        raise ConfigError(f"{where}: nested deeper than {MAX_DEPTH} levels")
+    try:
+        value = json.loads(text, parse_int=_int_parser(MAX_INT_BITS))
+    except ConfigError as e:
+        raise ConfigError(f"{where}: {e}") from None
+    except (ValueError, RecursionError):
+        return text
+    check_tree(value, where)
+    return value
+
+
 def toml_loads(text: str, label: str) -> dict[str, Any]:
     """Parse TOML text with bounded nesting and integer width (one ConfigError line)."""
     from tddob.io import toml_module
@@ -418,7 +437,7 @@ class Mat(Spec):
 class ListOf(Spec):
     def __init__(self, item: Spec, *, max_len: int = MAX_NODES) -> None:
         self.item, self.max_len = item, max_len
-        self.expected = f"a list of {item.expected}"
+        self.expected = f"a list, each entry {item.expected}"
 
     def check(self, value: Any, where: str) -> None:
         if not isinstance(value, (list, tuple)):

@@ -862,10 +862,10 @@ def parse_controller(text: str) -> tuple[str, dict[str, Any]]:
         if not eq or not key.strip():
             raise ConfigError(f"controller: expected KEY=VALUE after {name + ':'!r}, got "
                               f"{item!r} (e.g. stddob:K=2,D=10)")
-        try:
-            params[key.strip()] = json.loads(value)
-        except json.JSONDecodeError:
-            params[key.strip()] = value.strip()
+        if key.strip() in params:
+            raise ConfigError(f"controller: {key.strip()} given twice in {inp.short(text)}")
+        parsed = inp.json_value(value, f"controller: {key.strip()}")
+        params[key.strip()] = parsed.strip() if isinstance(parsed, str) else parsed
     return name, params
 
 

@@ -19,13 +19,13 @@ docs/robustness.md.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from tddob._input import json_value
 from tddob.errors import ConfigError, UnknownNameError, closest_first
 from tddob.io import json_ready
 
@@ -120,10 +120,7 @@ def _params(items: list[str]) -> dict[str, Any]:
         if k not in names:
             raise UnknownNameError(f"--param: unknown parameter {k!r}; valid parameters "
                                    f"(closest first): {', '.join(closest_first(k, names))}")
-        try:
-            out[k] = json.loads(text)
-        except json.JSONDecodeError:
-            out[k] = text
+        out[k] = json_value(text, f"--param {k}")
     return out
 
 

@@ -10,9 +10,9 @@ Example (the paper's STD DOB scenario, Fig. 10)::
 from __future__ import annotations
 
 import argparse
-import json
 from typing import Any
 
+from tddob._input import json_value
 from tddob.errors import ConfigError, TddobError
 
 REFERENCES = ("step", "quintic", "trapezoidal", "sinusoid")
@@ -163,10 +163,7 @@ def _parse_params(items: list[str], defaults: dict[str, Any]) -> dict[str, Any]:
         elif isinstance(default, str):
             out[key] = text
         else:
-            try:
-                out[key] = json.loads(text)
-            except json.JSONDecodeError:
-                out[key] = text
+            out[key] = json_value(text, f"--param {key}")
     return out
 
 

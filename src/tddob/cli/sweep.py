@@ -34,7 +34,8 @@ def register(sub: Any) -> None:
     g.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="a Dask scheduler address (tcp://host:8786): run on that cluster")
     g.add_argument("--dask-local", type=int, default=None, metavar="N",
-                   help="start a Dask LocalCluster of N single-threaded worker processes")
+                   help="start a Dask LocalCluster of N single-threaded worker processes "
+                        "(its scratch space a temporary folder inside the store, removed at exit)")
     p.add_argument("--batch-size", type=int, default=None,
                    help="cases per task and per part file (overrides [sweep] batch_size)")
     p.add_argument("--dry-run", action="store_true",
@@ -66,20 +67,29 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError("config: expected a sweep TOML file (or --summary STORE)")
     from dataclasses import replace
 
+    from tddob import _validate as val
     from tddob.cli import emit_json
     from tddob.sweep import executor_for, load_sweep, run_sweep
+    from tddob.sweep.cases import MAX_CASES
+    from tddob.sweep.runner import MAX_WORKERS, scheduler_address
 
+    # every option checked before the sweep file is read or anything starts
+    if args.batch_size is not None:
+        val.bounded_int("--batch-size", args.batch_size, MAX_CASES)
+    for flag, value in (("--workers", args.workers), ("--dask-local", args.dask_local)):
+        if value is not None:
+            val.bounded_int(flag, value, MAX_WORKERS)
+    if args.scheduler is not None:
+        scheduler_address(args.scheduler)
     sweep = load_sweep(args.config)
     if args.batch_size is not None:
-        if args.batch_size < 1:
-            raise ConfigError(f"--batch-size: expected an integer >= 1, got {args.batch_size}")
         sweep = replace(sweep, batch_size=args.batch_size, cases=sweep.cases)
     if args.dry_run:
         return _dry_run(sweep, args)
     if args.store is None:
         raise ConfigError("--store: required to run a sweep (the folder rows are written to)")
     with executor_for(workers=args.workers, scheduler=args.scheduler,
-                      dask_local=args.dask_local) as ex:
+                      dask_local=args.dask_local, scratch=args.store) as ex:
         report = run_sweep(sweep, args.store, executor=ex,
                            progress=not args.no_progress and not args.json)
     if args.json:

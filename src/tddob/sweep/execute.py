@@ -206,9 +206,7 @@ def run_batch(cases: Sequence[Mapping[str, Any]], ids: Sequence[str], indices: S
         try:
             b = build_case(case)
         except Exception as e:
-            row.update({"status": "error", "success": False, "diverged_at": math.nan,
-                        "message": _message(e), "steps_done": 0, "verdict": "error",
-                        "verdict_rate": math.nan})
+            row.update(_error_row(e))
             row.update(_nan_prediction("case not built") if analysis else {})
             row["wall_time_s"] = time.perf_counter() - t0
             rows[i] = {**row, **versions}
@@ -217,18 +215,26 @@ def run_batch(cases: Sequence[Mapping[str, Any]], ids: Sequence[str], indices: S
     results = _simulate_group([b for _, b, _, _ in built], batched=batched)
     for (i, b, row, t_build), (res, t_sim) in zip(built, results, strict=True):
         t0 = time.perf_counter()
+        if not isinstance(res, BaseException):
+            try:  # the metrics of a run can refuse its values too: still this case's row
+                row.update(_result_row(b, res))
+            except Exception as e:
+                res = e
         if isinstance(res, BaseException):
-            row.update({"status": "error", "success": False, "diverged_at": math.nan,
-                        "message": _message(res), "steps_done": 0, "verdict": "error",
-                        "verdict_rate": math.nan})
-        else:
-            row.update(_result_row(b, res))
+            row.update(_error_row(res))
         if analysis:
             row.update(predict(b))
         # build + simulation + metrics and prediction: the only column that varies by run
         row["wall_time_s"] = t_build + t_sim + time.perf_counter() - t0
         rows[i] = {**row, **versions}
     return [r for r in rows if r is not None]
+
+
+def _error_row(e: BaseException) -> dict[str, Any]:
+    """The columns of a case that could not be built, run or measured."""
+    return {"status": "error", "success": False, "diverged_at": math.nan,
+            "message": _message(e), "steps_done": 0, "verdict": "error",
+            "verdict_rate": math.nan}
 
 
 def _nan_prediction(note: str) -> dict[str, Any]:

@@ -20,6 +20,7 @@ import concurrent.futures as cf
 import contextlib
 import logging
 import os
+import re
 import sys
 import threading
 import time
@@ -34,7 +35,7 @@ from tddob.sweep.execute import _message, run_batch
 from tddob.sweep.store import SweepStore
 
 __all__ = ["SerialExecutor", "SweepReport", "run_sweep", "make_batches", "process_executor",
-           "dask_executor", "executor_for"]
+           "dask_executor", "executor_for", "scheduler_address", "MAX_WORKERS"]
 
 
 class SerialExecutor(cf.Executor):
@@ -238,8 +239,9 @@ def process_executor(workers: int) -> cf.ProcessPoolExecutor:
     """
     import multiprocessing
 
-    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
-        raise ConfigError(f"workers: expected an integer >= 1, got {workers!r}")
+    from tddob import _validate as val
+
+    workers = val.bounded_int("workers", workers, MAX_WORKERS)
     return cf.ProcessPoolExecutor(max_workers=workers,
                                   mp_context=multiprocessing.get_context("spawn"),
                                   initializer=_die_with_parent, initargs=(os.getpid(),))
@@ -271,6 +273,10 @@ def dask_executor(address: str | None = None, *, n_workers: int | None = None,
         if address is None:
             import dask
 
+            if n_workers is not None:
+                from tddob import _validate as val
+
+                n_workers = val.bounded_int("n_workers", n_workers, MAX_WORKERS)
             kw: dict[str, Any] = {"n_workers": n_workers or 2, "threads_per_worker": 1,
                                   "processes": True, "dashboard_address": "127.0.0.1:0",
                                   "scheduler_kwargs": {"dashboard": False},
@@ -286,21 +292,70 @@ def dask_executor(address: str | None = None, *, n_workers: int | None = None,
         yield client.get_executor(pure=False)
 
 
+#: the most local worker processes (--workers, --dask-local) one sweep starts
+MAX_WORKERS = 256
+_ADDRESS = re.compile(r"^(?:(?P<scheme>tcp|tls|ws|wss|ucx)://)?"
+                      r"(?P<host>\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9](?:[A-Za-z0-9.-]{0,252}))"
+                      r":(?P<port>[0-9]{1,5})$")
+
+
+def scheduler_address(address: Any) -> str:
+    """A Dask scheduler address ``[tcp|tls|ws|wss|ucx://]HOST:PORT`` (port 1-65535), or a
+    one-line ConfigError; checked before distributed is asked to connect."""
+    m = _ADDRESS.match(address) if isinstance(address, str) else None
+    if m is None or not 1 <= int(m.group("port")) <= 65535:
+        from tddob._input import short
+
+        raise ConfigError(f"--scheduler: expected a Dask scheduler address such as "
+                          f"tcp://host:8786 (scheme tcp, tls, ws, wss or ucx; port 1-65535), "
+                          f"got {short(address)}")
+    return address if m.group("scheme") else f"tcp://{address}"
+
+
 @contextlib.contextmanager
 def executor_for(*, workers: int | None = None, scheduler: str | None = None,
-                 dask_local: int | None = None) -> Iterator[cf.Executor | None]:
-    """The executor the CLI options ask for (None: serial), shut down on exit."""
+                 dask_local: int | None = None, scratch: str | Path | None = None
+                 ) -> Iterator[cf.Executor | None]:
+    """The executor the CLI options ask for (None: serial), shut down on exit.
+
+    Every option is checked before anything starts: ``workers`` and ``dask_local`` are
+    integers in [1, MAX_WORKERS], ``scheduler`` an address (:func:`scheduler_address`).
+
+    Args:
+        scratch: the folder in which a local Dask cluster's scratch space is made (a
+            hidden temporary folder inside it, removed on exit); None: the system's
+            temporary folder, removed on exit too.
+    """
+    from tddob import _validate as val
+
+    if workers is not None:
+        workers = val.bounded_int("--workers", workers, MAX_WORKERS)
+    if dask_local is not None:
+        dask_local = val.bounded_int("--dask-local", dask_local, MAX_WORKERS)
+    if scheduler is not None:
+        scheduler = scheduler_address(scheduler)
     chosen = [x for x in (workers is not None and workers > 1, scheduler, dask_local) if x]
     if len(chosen) > 1:
         raise ConfigError("executor: give one of --workers N (> 1), --scheduler, --dask-local")
-    if scheduler is not None or dask_local is not None:
-        with dask_executor(scheduler, n_workers=dask_local) as ex:
+    if scheduler is not None:
+        with dask_executor(scheduler) as ex:
             yield ex
+        return
+    if dask_local is not None:
+        import shutil
+        import tempfile
+
+        if scratch is not None:
+            Path(scratch).mkdir(parents=True, exist_ok=True)
+        tmp = tempfile.mkdtemp(prefix=".dask-scratch-", dir=scratch)
+        try:
+            with dask_executor(None, n_workers=dask_local, local_directory=tmp) as ex:
+                yield ex
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
         return
     if workers is not None and workers > 1:
         with process_executor(workers) as pool:
             yield pool
         return
-    if workers is not None and workers < 1:
-        raise ConfigError(f"--workers: expected an integer >= 1, got {workers}")
     yield None

@@ -41,12 +41,28 @@ from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from tddob import _input as inp
 from tddob.errors import ConfigError, DependencyMissingError
 from tddob.io import atomic_path, write_json
 
 __all__ = ["SweepStore", "read_store", "STORE_FORMAT"]
 
 STORE_FORMAT = 1
+#: the largest part file read [bytes] (a part holds one batch of rows)
+MAX_PART_BYTES = 512 * 1024**2
+#: the manifest's declared schema (other keys are kept, unchecked: notes a user adds)
+MANIFEST_SCHEMA = inp.Table({
+    "format": inp.Int(STORE_FORMAT, STORE_FORMAT),
+    "sweeps": inp.ListOf(inp.Table({"name": inp.Str(), "case_ids": inp.ListOf(inp.Str()),
+                                    "axes": inp.ListOf(inp.Str()),
+                                    "n_cases": inp.Int(0), "batch_size": inp.Int(1)},
+                                   extra=inp.Any_())),
+    "parts": inp.ListOf(inp.Table({"file": inp.Str(nonempty=True), "rows": inp.Int(0),
+                                   "written": inp.AnyOf(inp.Null(), inp.Str()),
+                                   "sha256": inp.AnyOf(inp.Null(), inp.Str())},
+                                  required=("file",), extra=inp.Any_())),
+    "rows": inp.Int(0), "updated": inp.Str(),
+}, extra=inp.Any_())
 _PART = re.compile(r"^part-(\d{6,})-[0-9a-f]+\.parquet$")
 
 
@@ -117,16 +133,27 @@ class SweepStore:
         return [p for _, _, p in sorted(found)]
 
     def manifest(self) -> dict[str, Any]:
-        """The manifest (an empty one for a new store)."""
-        if not self.manifest_path.is_file():
+        """The manifest (an empty one for a new store), read by the one bounded reader
+        (:mod:`tddob._input`) and checked against :data:`MANIFEST_SCHEMA`.
+
+        Raises:
+            ConfigError: one line naming the manifest: not a regular file, too large, not
+                UTF-8 or JSON, too deep, or not the schema (a list, null, ``parts = 5``...).
+        """
+        if not os.path.lexists(self.manifest_path):
             return {"format": STORE_FORMAT, "sweeps": [], "parts": []}
-        try:
-            m = json.loads(self.manifest_path.read_text(encoding="utf-8"))
-        except (OSError, json.JSONDecodeError) as e:
-            raise ConfigError(f"store: unreadable manifest {self.manifest_path}: {e}") from e
+        label = inp.label_of(self.manifest_path)
+        m = inp.json_loads(inp.read_text(self.manifest_path, what="store manifest"), label)
+        if not isinstance(m, dict):
+            raise ConfigError(f"store: {label}: expected a table (a JSON object), got "
+                              f"{inp.short(m)}")
         if m.get("format") != STORE_FORMAT:
-            raise ConfigError(f"store: expected format {STORE_FORMAT}, got {m.get('format')!r} "
-                              f"in {self.manifest_path}")
+            raise ConfigError(f"store: expected format {STORE_FORMAT}, got "
+                              f"{inp.short(m.get('format'))} in {label}")
+        try:
+            inp.validate(MANIFEST_SCHEMA, m)
+        except ConfigError as e:
+            raise ConfigError(f"store: {label}: {e}") from None
         return dict(m)
 
     def done_ids(self) -> set[str]:
@@ -266,16 +293,19 @@ def _sha256(path: Path) -> str:
 
 
 def _read_part(pq: Any, path: Path, entry: Mapping[str, Any] | None) -> tuple[Any, str]:
-    """(the part's Table, '') if it is sound, else (None, why it is not)."""
-    want = entry.get("sha256") if entry else None
-    if want:
-        try:
-            if _sha256(path) != want:
-                return None, "its SHA-256 differs from the manifest's"
-        except OSError as e:
-            return None, f"unreadable: {e.strerror}"
+    """(the part's Table, '') if it is sound, else (None, why it is not). The part is read
+    once, by the bounded reader (a FIFO or a device named like a part is damaged)."""
+    import pyarrow as pa
+
     try:
-        table = pq.read_table(path)
+        raw = inp.read_bytes(path, what="store part", max_bytes=MAX_PART_BYTES)
+    except ConfigError as e:
+        return None, str(e).split(": ", 1)[-1]
+    want = entry.get("sha256") if entry else None
+    if want and hashlib.sha256(raw).hexdigest() != want:
+        return None, "its SHA-256 differs from the manifest's"
+    try:
+        table = pq.read_table(pa.BufferReader(raw))
     except Exception as e:  # pyarrow raises ArrowInvalid, OSError, ... for a broken file
         return None, f"not a readable Parquet file: {type(e).__name__}"
     if "case_id" not in table.column_names:

@@ -90,31 +90,51 @@ def _param_columns(df: Any) -> list[str]:
     return [c for c in df.columns if c.split(".")[0] in roots]
 
 
+def _codes(df: Any, col: str) -> tuple[Any, list[Any]]:
+    """(an int code per row, the value of each code in :func:`_sort_key` order): rows
+    with the same JSON value share a code (1 and 1.0 do not; NaN and None do). Vectorised:
+    only the distinct values are looked at one by one."""
+    import numpy as np
+    import pandas as pd
+
+    raw, uniques = pd.factorize(df[col], use_na_sentinel=True)
+    values = [_native(v) for v in uniques]
+    keys = [json.dumps(v, default=str) for v in values]
+    canon: dict[str, Any] = {}
+    for k, v in zip(keys, values, strict=True):
+        canon.setdefault(k, v)
+    if (raw < 0).any():
+        canon.setdefault("null", None)
+    order = sorted(canon, key=lambda k: _sort_key(canon[k]))
+    rank = {k: r for r, k in enumerate(order)}
+    remap = np.array([rank[k] for k in keys] + [rank.get("null", 0)], dtype=np.int64)
+    return remap[raw], [canon[k] for k in order]  # raw = -1 (NaN) picks the last entry
+
+
+def _native(v: Any) -> Any:
+    if hasattr(v, "item") and not isinstance(v, (str, bytes)):
+        v = v.item()
+    return None if _isnan(v) else v
+
+
 def _varying(df: Any, cols: Sequence[str]) -> list[str]:
-    out = []
-    for c in cols:
-        vals = {json.dumps(v, default=str) if not _isnan(v) else "NaN" for v in df[c].tolist()}
-        if len(vals) > 1:
-            out.append(c)
-    return out
-
-
-def _keys(df: Any, col: str) -> list[str]:
-    return [json.dumps(None if _isnan(v) else v, default=str) for v in df[col].tolist()]
+    return [c for c in cols if len(_codes(df, c)[1]) > 1]
 
 
 def _independent(df: Any, cols: Sequence[str]) -> list[str]:
     """Drop columns in one-to-one correspondence with an earlier one (params.D with
     controller when only one controller has a D): they would repeat the same facet."""
-    kept: list[str] = []
-    keys = {c: _keys(df, c) for c in cols}
+    import numpy as np
 
-    def function(a: list[str], b: list[str]) -> bool:
-        m: dict[str, str] = {}
-        return all(m.setdefault(u, w) == w for u, w in zip(a, b, strict=True))
+    kept: list[str] = []
+    codes = {c: _codes(df, c)[0] for c in cols}
+
+    def function(a: Any, b: Any) -> bool:  # each value of a goes with one value of b
+        pairs = a * (int(b.max(initial=0)) + 1) + b
+        return len(np.unique(pairs)) == len(np.unique(a))
 
     for c in cols:
-        if not any(function(keys[k], keys[c]) and function(keys[c], keys[k]) for k in kept):
+        if not any(function(codes[k], codes[c]) and function(codes[c], codes[k]) for k in kept):
             kept.append(c)
     return kept
 
@@ -131,22 +151,57 @@ def _sort_key(v: Any) -> tuple[int, Any]:
     return (1, str(v))
 
 
-def _agreement(df: Any) -> dict[str, Any]:
+@dataclass(frozen=True)
+class _Outcomes:
+    """Per-row arrays of a store's rows (the one place that reads status and prediction)."""
+
+    ok: Any  # ran to the end
+    diverged: Any
+    error: Any
+    has_pred: Any  # pred_stable is a bool
+    pred: Any  # pred_stable (False where there is none)
+    growth: Any
+    duration: Any
+
+    @property
+    def simulated(self) -> Any:
+        return self.ok | self.diverged
+
+
+def _outcomes(df: Any) -> _Outcomes:
     import numpy as np
 
-    has = df[df["status"].isin(["ok", "diverged"])]
-    if "pred_stable" in has.columns:
-        has = has[has["pred_stable"].map(lambda v: isinstance(v, (bool, np.bool_)))]
+    st = df["status"].to_numpy(dtype=object)
+    n = len(df)
+    if "pred_stable" in df.columns:
+        ps = df["pred_stable"].to_numpy(dtype=object)
+        has = np.fromiter((isinstance(v, (bool, np.bool_)) for v in ps), dtype=bool, count=n)
+        pred = np.zeros(n, dtype=bool)
+        pred[has] = ps[has].astype(bool)
     else:
-        has = has.iloc[0:0]
-    n = len(has)
+        has, pred = np.zeros(n, dtype=bool), np.zeros(n, dtype=bool)
+
+    def floats(col: str) -> Any:
+        if col not in df.columns:
+            return np.full(n, np.nan)
+        return np.asarray(df[col].astype(float).to_numpy(), dtype=float)
+
+    return _Outcomes(st == "ok", st == "diverged", st == "error", has, pred,
+                     floats("pred_growth"), floats("duration"))
+
+
+def _agreement(df: Any, o: _Outcomes | None = None) -> dict[str, Any]:
+    import numpy as np
+
+    o = _outcomes(df) if o is None else o
+    has = o.simulated & o.has_pred
+    n = int(has.sum())
     out: dict[str, Any] = {"n": n, "rate": None, "decisive_n": 0, "decisive_rate": None,
                            "slow_unstable": 0, "decisive_growth": DECISIVE_GROWTH,
                            "confusion": {}}
     if n == 0:
         return out
-    pred = has["pred_stable"].astype(bool).to_numpy()
-    sim = (has["status"] == "ok").to_numpy()
+    pred, sim = o.pred[has], o.ok[has]
     agree = pred == sim
     out["rate"] = float(np.mean(agree))
     out["confusion"] = {
@@ -155,47 +210,66 @@ def _agreement(df: Any) -> dict[str, Any]:
         "pred_unstable_sim_stable": int(np.sum(~pred & sim)),
         "pred_unstable_sim_diverged": int(np.sum(~pred & ~sim)),
     }
-    g = has["pred_growth"].astype(float).to_numpy()
-    dur = has["duration"].astype(float).to_numpy()
-    decisive = pred | (g * dur >= DECISIVE_GROWTH)
+    with np.errstate(invalid="ignore"):
+        decisive = pred | (o.growth[has] * o.duration[has] >= DECISIVE_GROWTH)
     out["decisive_n"] = int(np.sum(decisive))
     out["decisive_rate"] = float(np.mean(agree[decisive])) if decisive.any() else None
     out["slow_unstable"] = int(np.sum(~decisive))
     return out
 
 
+def _groups(df: Any, keys: Sequence[str]) -> tuple[Any, list[tuple[Any, ...]]]:
+    """(a group id per row, each group's key values), groups in the keys' sort order."""
+    import numpy as np
+
+    if not keys:
+        return np.zeros(len(df), dtype=np.int64), [()]
+    coded = [_codes(df, c) for c in keys]
+    stacked = np.stack([c for c, _ in coded], axis=1)
+    uniq, gid = np.unique(stacked, axis=0, return_inverse=True)  # lexicographic = sort order
+    values = [tuple(coded[j][1][int(u[j])] for j in range(len(keys))) for u in uniq]
+    return gid.reshape(-1), values
+
+
 def _cell_rows(df: Any, keys: list[str]) -> list[dict[str, Any]]:
+    """One row per cell (vectorised: per-group sums by ``np.bincount``)."""
     import numpy as np
 
     metric_cols = sorted(c for c in df.columns if c.startswith("rms_error["))
-    groups: dict[tuple[str, ...], list[int]] = {}
-    values: dict[tuple[str, ...], tuple[Any, ...]] = {}
-    records = df[keys].to_dict("records") if keys else [{} for _ in range(len(df))]
-    for i, rec in enumerate(records):
-        k = tuple(json.dumps(rec[c], default=str) for c in keys)
-        groups.setdefault(k, []).append(i)
-        values[k] = tuple(rec[c] for c in keys)
+    gid, values = _groups(df, keys)
+    G = len(values)
+    o = _outcomes(df)
+
+    def count(mask: Any) -> Any:
+        return np.bincount(gid, weights=mask.astype(float), minlength=G)
+
+    def ratio(num: Any, den: Any) -> list[float]:
+        return [float(a / b) if b else math.nan for a, b in zip(num, den, strict=True)]
+
+    n, n_ok, n_div, n_err = count(np.ones(len(df), bool)), count(o.ok), count(o.diverged), \
+        count(o.error)
+    has = o.simulated & o.has_pred
+    pred_rate = ratio(count(o.has_pred & o.pred), count(o.has_pred))
+    agreement = ratio(count(has & (o.pred == o.ok)), count(has))
+    growing = count(df["verdict"].to_numpy(dtype=object) == "growing") \
+        if "verdict" in df.columns else None
+    means = {}
+    for c in metric_cols:
+        v = np.asarray(df[c].astype(float).to_numpy(), dtype=float)
+        use = o.ok & ~np.isnan(v)
+        means[c] = ratio(np.bincount(gid, weights=np.where(use, v, 0.0), minlength=G),
+                         count(use))
     rows = []
-    for k in sorted(groups, key=lambda kk: tuple(_sort_key(v) for v in values[kk])):
-        sub = df.iloc[groups[k]]
-        st = sub["status"]
-        row: dict[str, Any] = {c: v for c, v in zip(keys, values[k], strict=True)}
-        n_ok, n_div, n_err = int((st == "ok").sum()), int((st == "diverged").sum()), \
-            int((st == "error").sum())
-        row.update({"n": len(sub), "ok": n_ok, "diverged": n_div, "error": n_err,
-                    "success_rate": n_ok / (n_ok + n_div) if n_ok + n_div else math.nan})
-        a = _agreement(sub)
-        if "pred_stable" in sub.columns:
-            ps = [bool(v) for v in sub["pred_stable"] if isinstance(v, (bool, np.bool_))]
-            row["pred_stable_rate"] = float(np.mean(ps)) if ps else math.nan
-        else:
-            row["pred_stable_rate"] = math.nan
-        row["agreement"] = a["rate"] if a["rate"] is not None else math.nan
-        if "verdict" in sub.columns:  # completed runs whose error envelope grows
-            row["growing"] = int((sub["verdict"] == "growing").sum())
-        ok = sub[st == "ok"]
+    for g in range(G):
+        row: dict[str, Any] = dict(zip(keys, values[g], strict=True))
+        ok, div = int(n_ok[g]), int(n_div[g])
+        row.update({"n": int(n[g]), "ok": ok, "diverged": div, "error": int(n_err[g]),
+                    "success_rate": ok / (ok + div) if ok + div else math.nan,
+                    "pred_stable_rate": pred_rate[g], "agreement": agreement[g]})
+        if growing is not None:  # completed runs whose error envelope grows
+            row["growing"] = int(growing[g])
         for c in metric_cols:
-            row[f"mean {c}"] = float(ok[c].astype(float).mean()) if len(ok) else math.nan
+            row[f"mean {c}"] = means[c][g]
         rows.append(row)
     return rows
 
@@ -309,10 +383,6 @@ def plot_regions(df: Any, x: str, y: str | None, facets: Sequence[str], path: st
     from tddob.io import atomic_path
     from tddob.result import subplots
 
-    def vals(d: Any, col: str) -> list[Any]:
-        seen = {json.dumps(v, default=str): v for v in d[col].tolist()}
-        return sorted(seen.values(), key=_sort_key)
-
     panels: dict[str, Any] = {}
     if facets:
         for rec_key, sub in df.groupby(list(facets), dropna=False, sort=True):
@@ -330,38 +400,35 @@ def plot_regions(df: Any, x: str, y: str | None, facets: Sequence[str], path: st
     cmap = matplotlib.colormaps["RdYlGn"].with_extremes(bad="0.8")
     im = None
     for ax, (title, sub) in zip(axs.flat, panels.items(), strict=False):
-        xs = vals(sub, x)
-        ys = vals(sub, y) if y is not None else [None]
+        cx, xs = _codes(sub, x)
+        cy, ys = _codes(sub, y) if y is not None else (np.zeros(len(sub), np.int64), [None])
+        o = _outcomes(sub)
         grid = np.full((len(ys), len(xs)), np.nan)
-        for i, yv in enumerate(ys):
-            for j, xv in enumerate(xs):
-                m = _match(sub, x, xv)
-                if y is not None:
-                    m = m & _match(sub, y, yv)
-                cell = sub[m]
-                if not len(cell):
-                    continue
-                st = cell["status"]
-                sim = st.isin(["ok", "diverged"])
-                if sim.any():
-                    grid[i, j] = float((st == "ok").sum()) / float(sim.sum())
-                if (st == "error").any():
-                    ax.text(j, i - 0.3, f"{int((st == 'error').sum())} error", ha="center",
-                            va="center", fontsize=7)
-                has = cell["pred_stable"].map(lambda v: isinstance(v, (bool, np.bool_))) \
-                    if "pred_stable" in cell.columns else None
-                if has is not None and has.any():
-                    pc = cell[has.to_numpy(dtype=bool)]
-                    stable = float(np.mean(pc["pred_stable"].astype(bool))) >= 0.5
-                    fast = bool(np.all(pc["pred_growth"].astype(float)
-                                       * pc["duration"].astype(float) >= DECISIVE_GROWTH))
-                    decisive = stable or fast
-                    ax.plot(j, i, marker="o" if stable else "x" if fast else "+", ms=9, mew=2,
-                            mfc="none", mec="k" if decisive else "0.35", ls="none")
-                    if sim.any() and stable != (grid[i, j] >= 0.5):
-                        ax.add_patch(Rectangle((j - 0.5, i - 0.5), 1, 1, fill=False,
-                                                   ec="m", lw=2.5 if decisive else 1.2,
-                                                   ls="-" if decisive else ":"))
+        cell_of = cy * len(xs) + cx
+        order = np.argsort(cell_of, kind="stable")
+        bounds = np.searchsorted(cell_of[order], np.arange(len(xs) * len(ys) + 1))
+        for c in range(len(xs) * len(ys)):
+            idx = order[bounds[c]:bounds[c + 1]]
+            if not idx.size:
+                continue
+            i, j = divmod(c, len(xs))
+            n_sim, n_err = int(o.simulated[idx].sum()), int(o.error[idx].sum())
+            if n_sim:
+                grid[i, j] = float(o.ok[idx].sum()) / n_sim
+            if n_err:
+                ax.text(j, i - 0.3, f"{n_err} error", ha="center", va="center", fontsize=7)
+            pc = idx[o.has_pred[idx]]
+            if pc.size:
+                stable = float(np.mean(o.pred[pc])) >= 0.5
+                with np.errstate(invalid="ignore"):
+                    fast = bool(np.all(o.growth[pc] * o.duration[pc] >= DECISIVE_GROWTH))
+                decisive = stable or fast
+                ax.plot(j, i, marker="o" if stable else "x" if fast else "+", ms=9, mew=2,
+                        mfc="none", mec="k" if decisive else "0.35", ls="none")
+                if n_sim and stable != (grid[i, j] >= 0.5):
+                    ax.add_patch(Rectangle((j - 0.5, i - 0.5), 1, 1, fill=False,
+                                           ec="m", lw=2.5 if decisive else 1.2,
+                                           ls="-" if decisive else ":"))
         im = ax.imshow(np.ma.masked_invalid(grid), origin="lower", cmap=cmap, vmin=0, vmax=1,
                        aspect="auto", interpolation="nearest")
         ax.set_xticks(range(len(xs)), [f"{v:g}" if isinstance(v, float) else str(v)
@@ -384,12 +451,3 @@ def plot_regions(df: Any, x: str, y: str | None, facets: Sequence[str], path: st
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=110)
     return Path(path)
-
-
-def _match(df: Any, col: str, value: Any) -> Any:
-    if _isnan(value):
-        return df[col].map(_isnan).to_numpy(dtype=bool)
-    key = json.dumps(value, default=str)
-    return df[col].map(lambda v: json.dumps(v, default=str) == key).to_numpy(dtype=bool)
-
-
