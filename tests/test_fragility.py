@@ -54,4 +54,4 @@ def test_verdict_of_a_run_carries_the_flag(two_link):
                                      tau_limit=None), ctrl, tddob.Step([1.355, 0.7854]),
                          T=1e-3, duration=0.5, q0=np.array([1.355, 0.7854]) + 1e-3)
     assert res.verdict.predicted["fragile"] is True
-    assert "FRAGILE: joint 0 phase margin 0.339 deg < 10" in res.verdict.text()
+    assert "FRAGILE: joint1 phase margin 0.339 deg < 10" in res.verdict.text()  # by name

@@ -1,7 +1,7 @@
 """The notebooks run top to bottom, write nothing into the repository, and are committed clean.
 
 Every ``notebooks/*.ipynb`` must be committed without outputs and described in
-notebooks/README.md. Notebooks 01-03 are executed here by nbclient in a fresh ``python3``
+notebooks/README.md. Notebooks 01-03 and 05 are executed here by nbclient in a fresh ``python3``
 kernel (ipykernel from the running interpreter's environment, so the venv's tddob);
 04_sweep is executed by tests/test_sweep.py. The kernel's working directory and its TMPDIR
 are pytest temporary folders: whatever a notebook writes lands there (its
@@ -22,7 +22,7 @@ from nbclient import NotebookClient
 
 NOTEBOOKS = Path(__file__).resolve().parents[1] / "notebooks"
 PATHS = sorted(NOTEBOOKS.glob("*.ipynb"))
-OURS = ("01_reproduce_paper", "02_any_urdf", "03_stability")
+OURS = ("01_reproduce_paper", "02_any_urdf", "03_stability", "05_robustness")
 #: notebooks that end with a meshcat playback (an iframe whose srcdoc holds the whole viewer)
 PLAYBACK = ("01_reproduce_paper", "02_any_urdf")
 #: notebooks that write files (into a tempfile.mkdtemp() folder)

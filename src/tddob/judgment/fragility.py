@@ -45,9 +45,11 @@ def fragile_flags(margins: list[dict[str, Any]], T: float,
     return out
 
 
-def assess(spec: Any, plant: Any, *, stable: bool | None = None) -> dict[str, Any]:
+def assess(spec: Any, plant: Any, *, stable: bool | None = None,
+           joint_names: list[str] | None = None) -> dict[str, Any]:
     """``{"fragile": bool or None, "fragile_why": [flags]}`` of a loop (None: unstable,
-    or no margins computable, with the reason as the one flag)."""
+    or no margins computable, with the reason as the one flag); ``joint_names`` name the
+    joints in the flags (else "joint j")."""
     import numpy as np
 
     from tddob.analysis import frequency
@@ -62,5 +64,5 @@ def assess(spec: Any, plant: Any, *, stable: bool | None = None) -> dict[str, An
         margins = frequency.stability_margins(io, plant, n_grid=_N_GRID)
     except (TddobError, ValueError, TypeError, np.linalg.LinAlgError) as e:
         return {"fragile": None, "fragile_why": [f"no margins: {type(e).__name__}: {e}"]}
-    flags = fragile_flags(margins, io.T)
+    flags = fragile_flags(margins, io.T, joint_names)
     return {"fragile": bool(flags), "fragile_why": flags}

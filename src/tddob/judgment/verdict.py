@@ -286,7 +286,8 @@ def predict(robot: Robot, controller: dict[str, Any], plant: dict[str, Any],
             (f"; leaves out {', '.join(left_out)}" if left_out else ""))
     from tddob.judgment.fragility import assess  # the margins' flags (fragility.py)
 
-    return {**lin.summary(), **assess(spec, lplant, stable=lin.stable)}, note
+    return {**lin.summary(), **assess(spec, lplant, stable=lin.stable,
+                                      joint_names=list(robot.joint_names))}, note
 
 
 def run_verdict(t: np.ndarray, error: np.ndarray, de: np.ndarray | None, v_ref: np.ndarray,
