@@ -186,3 +186,15 @@ def test_figures_name_the_arm_not_its_path_and_rms_is_a_dot_chart(two_link_compa
     rms_ax = figs[-1].axes[0]
     assert rms_ax.get_yscale() == "log" and not rms_ax.patches
     assert "two_link (two_link_copy.urdf)" in rms_ax.get_title()
+
+
+def test_rows_carry_the_verdicts_fragile_flag(two_link_compare) -> None:
+    """compare shows the verdict's fragile-margin flag (tddob.judgment.fragility)."""
+    for r in two_link_compare.rows:
+        res = two_link_compare.results[(r["controller"], r["move"])]
+        pred = res.verdict.predicted or {}
+        want = "; ".join(pred.get("fragile_why") or []) if pred.get("fragile") else ""
+        assert r["fragile"] == want
+    table = two_link_compare.table()
+    assert "| margins |" in table.splitlines()[0]
+    assert ("FRAGILE" in table) == any(r["fragile"] for r in two_link_compare.rows)

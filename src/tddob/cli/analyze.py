@@ -303,6 +303,7 @@ def run(args: argparse.Namespace) -> int:
     if args.freq:
         from tddob.analysis.disk import disk_margins, format_disk
         from tddob.analysis.frequency import format_margins, frequency_section
+        from tddob.judgment.fragility import fragile_flags
 
         report["frequency"] = frequency_section(specs, out_dir=out_dir, stem=f"bode_{name}",
                                                 joint_names=joint_names)
@@ -311,6 +312,10 @@ def run(args: argparse.Namespace) -> int:
             if not args.json:
                 print(f"  T = {fr['T']:g} s margins: {format_margins(fr['margins'])}")
                 print(f"  T = {fr['T']:g} s {format_disk(fr['disk_margins'])}")
+            flags = fragile_flags(fr["margins"], fr["T"], joint_names) if fr["stable"] else []
+            fr["fragile"] = flags
+            if flags and not args.json:
+                print(f"  FRAGILE: {', '.join(flags)}")
     if args.workspace is not None:
         if args.robot is None:
             raise ConfigError("--workspace: needs a ROBOT (its poses)")
