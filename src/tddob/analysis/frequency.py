@@ -563,6 +563,20 @@ def _loop_at(Aj: np.ndarray, Bj: np.ndarray, Cj: np.ndarray, Dj: np.ndarray, T: 
     return -(np.einsum("ij,fjk->fik", Cj, X)[:, 0, 0] + Dj[0, 0])
 
 
+def _grid_loop(Aj: np.ndarray, b: np.ndarray, c: np.ndarray, d: complex, T: float,
+               w: np.ndarray) -> np.ndarray | None:
+    """L(e^{jwT}) on a grid from the eigen-decomposition of Aj (a sum of first-order
+    terms: O(F N) instead of F solves), or None when its eigenvectors are too ill-conditioned
+    to trust (then the solves). Only the crossings' brackets and min |1 + L| use it; each
+    crossing is refined on the exact solve."""
+    lam, V = np.linalg.eig(Aj)
+    if not np.all(np.isfinite(V)) or np.linalg.cond(V) > 1e6:
+        return None
+    r = (c @ V) * np.linalg.solve(V, b)
+    z = np.exp(1j * w * T)
+    return np.asarray(-((r[None, :] / (z[:, None] - lam[None, :])).sum(axis=1) + d))
+
+
 def _pick_margins(Aj: np.ndarray, Bj: np.ndarray, Cj: np.ndarray, Dj: np.ndarray,
                   T: float, n_grid: int = 4000
                   ) -> tuple[float, float, float, float, float, float | None]:
@@ -584,21 +598,28 @@ def _pick_margins(Aj: np.ndarray, Bj: np.ndarray, Cj: np.ndarray, Dj: np.ndarray
     def L(w: Any) -> np.ndarray:
         return _loop_at(Aj, Bj, Cj, Dj, T, w)
 
+    b, c, d = Bj[:, 0].astype(complex), Cj[0], complex(Dj[0, 0])
+
+    def L1(w: float) -> complex:  # one frequency (the root finders' many calls)
+        return complex(-(c @ np.linalg.solve(np.exp(1j * w * T) * I - Aj, b) + d))
+
     nyq = math.pi / T
     w = np.geomspace(1e-6 * nyq, nyq, n_grid)
     w[-1] = nyq * (1 - 1e-12)
-    Lw = L(w)
+    Lw = _grid_loop(Aj, b, c, d, T, w)
+    if Lw is None:
+        Lw = L(w)
     gms: list[tuple[float, float]] = []
     pms: list[tuple[float, float]] = []
     im, mag = Lw.imag, np.abs(Lw) - 1.0
     for i in np.nonzero(np.sign(im[:-1]) * np.sign(im[1:]) < 0)[0]:
-        x = brentq(lambda t: float(L(t)[0].imag), w[i], w[i + 1], xtol=1e-12 * w[i])
-        v = L(x)[0]
+        x = brentq(lambda t: L1(t).imag, w[i], w[i + 1], xtol=1e-12 * w[i])
+        v = L1(x)
         if v.real < 0:
             gms.append((-1.0 / v.real, x))
     for i in np.nonzero(np.sign(mag[:-1]) * np.sign(mag[1:]) < 0)[0]:
-        x = brentq(lambda t: float(abs(L(t)[0]) - 1.0), w[i], w[i + 1], xtol=1e-12 * w[i])
-        pms.append(((math.degrees(float(np.angle(L(x)[0]))) % 360.0) - 180.0, x))
+        x = brentq(lambda t: abs(L1(t)) - 1.0, w[i], w[i + 1], xtol=1e-12 * w[i])
+        pms.append(((math.degrees(float(np.angle(L1(x)))) % 360.0) - 180.0, x))
     for zc, wz in ((1.0, 0.0), (-1.0, nyq)):
         try:
             v = -(Cj @ np.linalg.solve(zc * I - Aj, Bj) + Dj)[0, 0]

@@ -152,11 +152,33 @@ def gravity_stiffness(robot: Robot, q: Any, *, method: str = "analytic",
     return K
 
 
+#: the last discretisations (a run's verdict linearises, then its margins rebuild the
+#: same loop: one matrix exponential instead of three), keyed by the plant's bytes and T
+_DISCRETE: dict[tuple[bytes, bytes, bytes, float], tuple[np.ndarray, np.ndarray]] = {}
+_DISCRETE_MAX = 16
+
+
 def discretize(plant: LinearPlant, T: float) -> tuple[np.ndarray, np.ndarray]:
-    """Exact zero-order-hold discretisation: (Ad (2n, 2n), Bd (2n, n)) over T [s]."""
+    """Exact zero-order-hold discretisation: (Ad (2n, 2n), Bd (2n, n)) over T [s].
+
+    The arrays are read-only (the last few are remembered and shared)."""
+    T = val.positive_scalar("T", T)
+    key = (plant.M.tobytes(), plant.B.tobytes(), plant.Kg.tobytes(), T)
+    hit = _DISCRETE.get(key)
+    if hit is not None:
+        return hit
+    out = _discretize(plant, T)
+    for a in out:
+        a.setflags(write=False)
+    if len(_DISCRETE) >= _DISCRETE_MAX:
+        _DISCRETE.pop(next(iter(_DISCRETE)))
+    _DISCRETE[key] = out
+    return out
+
+
+def _discretize(plant: LinearPlant, T: float) -> tuple[np.ndarray, np.ndarray]:
     from scipy.linalg import expm
 
-    T = val.positive_scalar("T", T)
     n = plant.nv
     Minv = np.linalg.inv(plant.M)
     Z = np.zeros((3 * n, 3 * n))
