@@ -103,6 +103,8 @@ def test_cli_robust_json_and_bad_input(capsys, tmp_path):
     assert {"robust.json", "draws.csv", "robust.png"} <= {p.name for p in tmp_path.iterdir()}
     assert main(["robust", "two_link", "--vary", "payload"]) == 2
     assert "--vary: expected NAME=LO:HI or NAME=VALUE, got 'payload'" in capsys.readouterr().err
+    assert main(["robust", "two_link", "--q-start", "0.7854", "--n", "2"]) == 2
+    assert "start: expected shape (2,), got (1,)" in capsys.readouterr().err
 
 
 def test_chunks_on_an_executor_give_the_serial_answer():

@@ -442,6 +442,8 @@ def robust(robot: str, *, controller: str = "stddob:K=2,D=10", vary: Any = (),
         near = ", ".join(closest_first(payload_link, nominal.frame_names)[:8])
         raise UnknownNameError(f"payload_link: unknown frame {payload_link!r}; frames "
                                f"(closest first): {near}")
+    start = None if start is None else val.finite_array("start", start, (nominal.nv,))
+    goal = None if goal is None else val.finite_array("goal", goal, (nominal.nv,))
     cols, X = draw(items, nominal.nv, n, seed=seed, method=method)
     job = {"robot": robot, "package_dirs": list(package_dirs),
            "locked_joints": list(locked_joints), "controller": name, "params": params,

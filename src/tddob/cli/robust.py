@@ -41,6 +41,11 @@ def register(sub: Any) -> None:
     p.add_argument("--Kd", type=float, default=40.0)
     p.add_argument("--mhat", default="constant_part", help="the M̂ extractor")
     p.add_argument("--payload-link", default=None, help="the frame the payload is fixed to")
+    p.add_argument("--q-start", type=float, nargs="+", default=None,
+                   help="the move's start [rad] (default: the scenario's; --vary pose "
+                        "draws it)")
+    p.add_argument("--q-goal", type=float, nargs="+", default=None,
+                   help="the move's goal [rad] (default: the scenario's)")
     p.add_argument("--tau-limit", default="none",
                    help="'none' (default: the loop's robustness) or 'urdf' (effort limits)")
     p.add_argument("--interval", choices=("wilson", "clopper-pearson"), default="wilson")
@@ -74,6 +79,7 @@ def run(args: argparse.Namespace) -> int:
         res = robust(args.robot, controller=args.controller, vary=vary, n=args.n,
                      seed=args.seed, method=args.method, T=args.T, duration=args.duration,
                      Kp=args.Kp, Kd=args.Kd, mhat=args.mhat, payload_link=args.payload_link,
+                     start=args.q_start, goal=args.q_goal,
                      tau_limit=None if args.tau_limit == "none" else "urdf",
                      package_dirs=args.package_dir or (), locked_joints=locks_from_args(args),
                      simulate=not args.no_simulate, executor=ex, chunk=args.chunk,
