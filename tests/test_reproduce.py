@@ -64,6 +64,14 @@ def test_reproduce_writes_every_output(tmp_path: Path) -> None:
     for c in doc["claims"][6:]:  # the new claims carry criterion, numbers and mechanism
         assert c["criterion"] and c["numbers"] and c["mechanism"], c["id"]
     text = (tmp_path / "REPORT.md").read_text()
+    # one source: REPORT.md is claims.json rendered (every number in it comes from there)
+    assert report.render_report(doc) == text
+    assert doc["headline"]["c2_divergence_range_s"] == doc["claims"][1]["numbers"][
+        "sensor_eq24_diverged_range_s"]
+    # every claim checked at half the plant step: C1-C6 per run, C7 its runs, C8 refined
+    assert set(doc["convergence"]) == set(paper.run_keys())
+    assert all("verdict_at_half_step" in c["numbers"] for c in doc["claims"][:7])
+    assert doc["claims"][7]["numbers"]["plant_step_check"]
     for c in res.claims:
         assert c["verdict"] in text
     # the robustness section (tddob.paper.robustness): computed rows, its figure and JSON
@@ -98,11 +106,16 @@ def test_readme_findings_match_the_computed_verdicts(coarse: dict) -> None:
     short = {"reproduced": report.REPRODUCED, "not reproduced": report.NOT_REPRODUCED,
              "only under the idealisation": report.IDEAL_ONLY,
              "only within the paper's window": report.WINDOW_ONLY,
-             "only at unrealistic noise": noise_study.ONLY_UNREALISTIC}
+             "only at unrealistic noise": noise_study.ONLY_UNREALISTIC,
+             "only with the damped STD DOB (not in the paper)": noise_study.DAMPED_ONLY}
     stated = {m.group(1): short[m.group(2).strip()]
               for m in re.finditer(r"^\| (C\d) [^|]*\| ([^|]+)\|", readme, re.M)}
     claims, _, _ = claims_at(coarse)
-    claims += thesis_claims(T_COARSE, tde={}, figures=False)["claims"]
+    # C7 and C8 turn on the plant step (Coulomb friction at rest): at the reproduction's
+    # h <= 0.1 ms, C7 on the sweep's ends and the MEMS density (what its verdict reads)
+    claims += thesis_claims(T_COARSE, tde={}, figures=False, half_step=False,
+                            densities=(0.0, noise_study.REALISTIC_DENSITY, 1.0),
+                            counts=(noise_study.BASE_COUNTS,))["claims"]
     assert stated == {c["id"]: c["verdict"] for c in claims}
 
 

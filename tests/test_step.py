@@ -98,3 +98,14 @@ def test_check_convergence_compares_the_run_at_half_the_step():
         check_convergence(sc, factor=1)
     with pytest.raises(ConfigError, match="what: expected a Scenario or a Result, got int"):
         check_convergence(3)
+
+
+def test_check_convergence_takes_a_fine_run_the_caller_already_has():
+    # the paper's reproduction judges its claims on the fine runs and passes them in
+    sc = Scenario(robot="two_link", controller="pd", duration=0.3)
+    coarse, fine = sc.run(), sc.replace(substeps=2).run()
+    given = check_convergence(coarse, fine=fine)
+    assert given == check_convergence(coarse)  # the same as running it itself
+    with pytest.raises(ConfigError, match=r"fine: expected a run at 2 sub-steps \(2 x the "
+                                          r"coarse run's 1\), got 4"):
+        check_convergence(coarse, fine=sc.replace(substeps=4).run())

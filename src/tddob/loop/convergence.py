@@ -86,12 +86,15 @@ def _rel(a: np.ndarray, b: np.ndarray) -> float:
 
 
 def check_convergence(what: Any, *, factor: int = 2, rtol: float = RTOL,
-                      progress: bool = False) -> Convergence:
+                      progress: bool = False, fine: Any = None) -> Convergence:
     """Run ``what`` (a Scenario, or a Result of ``Scenario.run()``: then that Result is the
     coarse run) at its plant step and at the step divided by ``factor``; compare.
+    ``fine``: the fine run when the caller already has it (a Result of the same scenario at
+    ``factor`` times the sub-steps; the paper's reproduction judges its claims on it too).
 
     Raises:
-        ConfigError: ``what`` is neither; ``factor`` not an integer >= 2; ``rtol`` not > 0.
+        ConfigError: ``what`` is neither; ``factor`` not an integer >= 2; ``rtol`` not > 0;
+            ``fine`` not at ``factor`` times the coarse run's sub-steps.
     """
     factor = val.positive_int("factor", factor)
     if factor < 2:
@@ -101,7 +104,11 @@ def check_convergence(what: Any, *, factor: int = 2, rtol: float = RTOL,
     if coarse is None:
         coarse = scenario.run(progress=progress)
     s = int(coarse.metadata["substeps"])
-    fine = scenario.replace(substeps=s * factor).run(progress=progress)
+    if fine is None:
+        fine = scenario.replace(substeps=s * factor).run(progress=progress)
+    elif int(fine.metadata.get("substeps", -1)) != s * factor:
+        raise ConfigError(f"fine: expected a run at {s * factor} sub-steps ({factor} x the "
+                          f"coarse run's {s}), got {fine.metadata.get('substeps')}")
     vc, vf = coarse.verdict, fine.verdict
     e_diff = _rel(coarse.error, fine.error)
     t_diff = _rel(coarse.tau_applied, fine.tau_applied)

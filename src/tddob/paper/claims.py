@@ -10,14 +10,16 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["REPRODUCED", "NOT_REPRODUCED", "IDEAL_ONLY", "WINDOW_ONLY", "VERDICTS",
-           "verdict_of", "rounded"]
+__all__ = ["REPRODUCED", "NOT_REPRODUCED", "IDEAL_ONLY", "WINDOW_ONLY", "UNCONVERGED",
+           "VERDICTS", "verdict_of", "rounded"]
 
 REPRODUCED = "reproduced"
 NOT_REPRODUCED = "not reproduced"
 IDEAL_ONLY = "reproduced only under the idealisation"
 WINDOW_ONLY = "reproduced only within the paper's time window"
-VERDICTS = (REPRODUCED, NOT_REPRODUCED, IDEAL_ONLY, WINDOW_ONLY)
+#: a verdict that changes when the plant step is halved belongs to the integrator
+UNCONVERGED = "undetermined: the verdict changes at half the plant step"
+VERDICTS = (REPRODUCED, NOT_REPRODUCED, IDEAL_ONLY, WINDOW_ONLY, UNCONVERGED)
 
 
 def verdict_of(window_ok: bool, long_ok: bool, *, ideal_ok: bool | None = None) -> str:

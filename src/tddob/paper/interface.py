@@ -208,12 +208,13 @@ def markdown(nums: dict[str, Any], lin: dict[str, Any]) -> list[str]:
     return lines
 
 
-def write(out: str | Path, T: float = 1e-3, *, substeps: int | None = None,
-          progress: bool = False, report: str | Path | None = None,
-          duration: float = runs.HORIZON) -> dict[str, str]:
-    """Run the study, write ``interface.json`` and ``fig_interface.png`` into ``out``, and
-    append the section to ``report`` (REPORT.md) when given; returns the files written."""
-    from tddob.io import write_json, write_text
+def run_and_write(out: str | Path, T: float = 1e-3, *, substeps: int | None = None,
+                  progress: bool = False,
+                  duration: float = runs.HORIZON) -> tuple[dict[str, str], Any, Any]:
+    """Run the study and write ``interface.json`` and ``fig_interface.png`` into ``out``:
+    (the files written, the numbers, the analysis), for :func:`markdown` (the reproduction
+    puts the section and its numbers into claims.json)."""
+    from tddob.io import write_json
 
     out = Path(out)
     results = run_study(T, duration, substeps=substeps, progress=progress)
@@ -222,6 +223,18 @@ def write(out: str | Path, T: float = 1e-3, *, substeps: int | None = None,
                                               {"T": T, "cases": nums, "analysis": lin}))}
     figure(results, out / "fig_interface.png")
     files["fig_interface.png"] = str(out / "fig_interface.png")
+    return files, nums, lin
+
+
+def write(out: str | Path, T: float = 1e-3, *, substeps: int | None = None,
+          progress: bool = False, report: str | Path | None = None,
+          duration: float = runs.HORIZON) -> dict[str, str]:
+    """Run the study, write ``interface.json`` and ``fig_interface.png`` into ``out``, and
+    append the section to ``report`` (REPORT.md) when given; returns the files written."""
+    from tddob.io import write_text
+
+    files, nums, lin = run_and_write(out, T, substeps=substeps, progress=progress,
+                                     duration=duration)
     if report is not None:
         text = Path(report).read_text(encoding="utf-8").rstrip("\n")
         write_text(report, text + "\n\n" + "\n".join(markdown(nums, lin)) + "\n")

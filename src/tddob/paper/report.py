@@ -408,12 +408,16 @@ def write_outputs(out: Path, *, T: float, results: Mapping[str, Any],
 
     ``extras`` (from :func:`tddob.paper.reproduce.thesis_claims` and
     :func:`tddob.paper.reproduce.large_amplitude_numbers`): ``noise`` (a NoiseStudy),
-    ``section6`` (law -> Results), ``large`` (numbers, with the runs under ``_``-keys).
+    ``section6`` (law -> Results), ``large`` (numbers, with the runs under ``_``-keys),
+    ``headline`` (the README's numbers), ``convergence`` (the half-step checks), ``sections``
+    (other studies' REPORT sections, see :func:`render_report`) and ``files`` (what those
+    studies wrote: name -> path).
     """
     from tddob.io import json_ready, write_json, write_text
 
     out.mkdir(parents=True, exist_ok=True)
-    files: dict[str, Path] = {}
+    ex = dict(extras or {})
+    files: dict[str, Path] = {k: Path(v) for k, v in (ex.get("files") or {}).items()}
     files["fig6"] = figure_friction(results["pd"], out / "fig6.png")
     files["fig7"] = figure_tracking(results, ["pd"], "Fig. 7: uncompensated case (PD)",
                                     out / "fig7.png")
@@ -435,7 +439,6 @@ def write_outputs(out: Path, *, T: float, results: Mapping[str, Any],
         f"All runs over {runs.LONG_HORIZON:g} s (the paper's window is 5 s)")
     files["errors"] = figure_errors(results, out / "errors.png", runs.HORIZON,
                                     "Tracking error, the paper's 5 s window")
-    ex = dict(extras or {})
     if ex.get("noise") is not None:
         from tddob.paper.noise_study import figure_noise
 
@@ -466,25 +469,54 @@ def write_outputs(out: Path, *, T: float, results: Mapping[str, Any],
                             for r in rows])
     files["metrics.md"] = write_text(out / "metrics.md", "# Metrics (errors in rad, torque in "
                                      "N m, times in s)\n\n" + md + "\n")
-    claims_doc = {"T": T, "claims": list(claims),
-                  "verdicts_by_T": {f"{k * 1e3:g} ms": v for k, v in verdicts_by_T.items()},
-                  "tde_condition_eq24": dict(tde), "recommendation": recommendation,
-                  "large_amplitude": large,
-                  "noise_study_rows": None if ex.get("noise") is None else ex["noise"].rows}
-    files["claims.json"] = write_json(out / "claims.json", json_ready(claims_doc))
-    files["REPORT.md"] = write_text(out / "REPORT.md", _report_md(
-        T=T, claims=claims, verdicts_by_T=verdicts_by_T, analysis_rows=analysis_rows, tde=tde,
-        recommendation=recommendation, metrics5=metrics5, wall_time=wall_time, large=large,
-        figures=sorted(files)))
+    claims_doc = json_ready({
+        "T": T, "wall_time": wall_time, "claims": list(claims),
+        "verdicts_by_T": {f"{k * 1e3:g} ms": v for k, v in verdicts_by_T.items()},
+        "tde_condition_eq24": dict(tde), "analysis_rows": list(analysis_rows),
+        "recommendation": recommendation, "large_amplitude": large,
+        "headline": ex.get("headline"), "convergence": ex.get("convergence"),
+        "sections": list(ex.get("sections") or []), "figures": sorted(files),
+        "noise_study_rows": None if ex.get("noise") is None else ex["noise"].rows})
+    files["claims.json"] = write_json(out / "claims.json", claims_doc)
+    files["REPORT.md"] = write_text(out / "REPORT.md", render_report(claims_doc))
     return {k: str(v) for k, v in files.items()}
+
+
+def _nan_for_none(x: Any, key: str = "") -> Any:
+    """JSON's None back to NaN in numeric leaves (not where None means "did not diverge")."""
+    if isinstance(x, dict):
+        return {k: _nan_for_none(v, k) for k, v in x.items()}
+    if isinstance(x, list):
+        return [_nan_for_none(v, key) for v in x]
+    if x is None and "diverged" not in key:
+        return math.nan
+    return x
+
+
+def render_report(doc: Mapping[str, Any]) -> str:
+    """REPORT.md from claims.json's document (every number in it comes from there).
+
+    ``doc["sections"]``: further sections (``{"id", "markdown", "numbers"}``, the markdown
+    with its own "## " heading, every number in it from its ``numbers``) that other studies
+    add, rendered after the large-amplitude section in their order."""
+    verdicts = {float(k.split()[0]) * 1e-3: v for k, v in doc["verdicts_by_T"].items()}
+    large = doc.get("large_amplitude")
+    return _report_md(
+        T=doc["T"], claims=doc["claims"], verdicts_by_T=verdicts,
+        analysis_rows=doc["analysis_rows"], tde=_nan_for_none(doc["tde_condition_eq24"]),
+        recommendation=doc.get("recommendation"), wall_time=doc["wall_time"],
+        large=_nan_for_none(large) if large else None, figures=doc.get("figures", ()),
+        sections=doc.get("sections") or (), convergence=doc.get("convergence"))
 
 
 def _report_md(*, T: float, claims: Sequence[Mapping[str, Any]],
                verdicts_by_T: Mapping[float, Mapping[str, str]],
                analysis_rows: Sequence[Mapping[str, Any]], tde: Mapping[str, Any],
-               recommendation: Mapping[str, Any] | None, metrics5: Any,
+               recommendation: Mapping[str, Any] | None,
                wall_time: float, large: Mapping[str, Any] | None = None,
-               figures: Sequence[str] = ()) -> str:
+               figures: Sequence[str] = (),
+               sections: Sequence[Mapping[str, str]] = (),
+               convergence: Mapping[str, Any] | None = None) -> str:
     from tddob import __version__
 
     Ts = sorted(verdicts_by_T)
@@ -518,10 +550,10 @@ def _report_md(*, T: float, claims: Sequence[Mapping[str, Any]],
         "unsaturated; the Section VI experiment (C8) and the recommendation run **with "
         "saturation on** at the URDF's effort limits.",
         "",
-        "**The noise claim (C7)**: the same arm and step, 3 s runs, the same sensors for "
-        "every law: an encoder (2^16 counts per revolution unless swept, 0.1 count edge "
-        "jitter), the drive's velocity, and for TD DOB either an accelerometer with white "
-        "noise of density rho [rad/s²/√Hz] (per-sample std rho sqrt(1/(2T))) or the "
+        f"**The noise claim (C7)**: the same arm and step, {_c7_window(claims)}, the same "
+        "sensors for every law: an encoder (2^16 counts per revolution unless swept, 0.1 "
+        "count edge jitter), the drive's velocity, and for TD DOB either an accelerometer "
+        "with white noise of density rho [rad/s²/√Hz] (per-sample std rho sqrt(1/(2T))) or the "
         "acceleration from the encoder (second difference, 200 rad/s first-order low-pass); "
         "see `tddob.paper.noise_study` for why these values. Seeds: 3 at the main T and at "
         "other T >= 1 ms, 2 at other T below 1 ms (the run-time budget).",
@@ -569,6 +601,7 @@ def _report_md(*, T: float, claims: Sequence[Mapping[str, Any]],
         if c.get("mechanism"):
             parts.append(f"- mechanism: {c['mechanism']}")
         parts.append("")
+    parts += _convergence_md(claims, convergence)
     parts += [
         "## Mechanism: the TDE condition and the eigenvalues of each loop",
         "",
@@ -614,6 +647,8 @@ def _report_md(*, T: float, claims: Sequence[Mapping[str, Any]],
              for c in recommendation["candidates"]]))
     if large:
         parts += ["", *_large_md(large)]
+    for sec in sections:  # each with its own "## " heading
+        parts += ["", sec["markdown"].rstrip("\n"), ""]
     parts += ["", "## Figures", ""]
     for key, caption in FIGURE_CAPTIONS:
         if key in figures:
@@ -625,6 +660,48 @@ def _report_md(*, T: float, claims: Sequence[Mapping[str, Any]],
               "run × joint, both horizons; errors in rad, torques in N m), claims.json (this "
               "report's data).", ""]
     return "\n".join(parts)
+
+
+def _c7_window(claims: Sequence[Mapping[str, Any]]) -> str:
+    c7 = next((c for c in claims if c["id"] == "C7"), None)
+    w = None if c7 is None else c7["numbers"].get("window_s")
+    if not w:
+        return "runs judged over their settled window"
+    return (f"{w[1]:g} s runs judged in steady state over [{w[0]:g}, {w[1]:g}] s (the transient "
+            "reported apart), with a noise-free control and the deciding runs again at half "
+            "the plant step")
+
+
+def _convergence_md(claims: Sequence[Mapping[str, Any]],
+                    convergence: Mapping[str, Any] | None) -> list[str]:
+    """The plant-step checks: per Section V run (``tddob.loop.check_convergence``), C7's
+    half-step verdict, C8's refinement."""
+    out = ["## The plant step: convergence checks", ""]
+    if convergence:
+        out += ["Every Section V run again at half the plant step "
+                "(`tddob.loop.check_convergence`; C1-C6 judged again on those runs, their "
+                "verdict at half the step under `verdict_at_half_step`). An unstable run "
+                "does not converge as a trajectory (its growing mode amplifies any difference, "
+                "rounding included); what must not change with the step is the claim's "
+                "verdict:", ""]
+        out += [f"- {key}: {c['text']}" for key, c in convergence.items()]
+        out.append("")
+    for c in claims:
+        n = c["numbers"]
+        if c["id"] == "C7" and "verdict_at_half_step" in n:
+            out += [f"- C7: verdict at h: {n.get('verdict_at_h')}; at h / 2: "
+                    f"{n.get('verdict_at_half_step')} (plant sub-steps {n.get('plant_substeps')} "
+                    "and twice that)"]
+        if c["id"] == "C8" and n.get("plant_step_check"):
+            steps = "; ".join(
+                f"h = {h['h_s'] * 1e6:.3g} µs: {'holds' if h['holds'] else 'fails'} (STD DOB "
+                f"chatter {', '.join(f'{x:.3g}' for x in h['stddob_chatter_Nm'])} N m)"
+                for h in n["plant_step_check"])
+            out += [f"- C8 (seed 0, refined until two successive steps agree; runs at "
+                    f"{n.get('plant_substeps')} sub-steps per period, converged: "
+                    f"{n.get('plant_step_converged')}): {steps}"]
+    out.append("")
+    return out
 
 
 FIGURE_CAPTIONS = (

@@ -238,46 +238,85 @@ def recommend(T: float, *, analysis_rows: Any = None, progress: bool = False) ->
 
 def _noise_mechanism(study: Any, claim: dict[str, Any], Ms: np.ndarray,
                      rows: Any) -> str:
-    """C7's "why", from the claim's numbers, the eigenvalue and the frequency analysis."""
+    """C7's "why", from the claim's numbers (claims.json), the eigenvalues and the frequency
+    analysis."""
     n = claim["numbers"]
+    t0, t1 = study.window
     top = study.densities[-1]
-    std = [r for r in (rows or []) if r["figure"] == "Fig. 10"]
-    grow = f"{max(r['growth'] for r in std):+.2f} 1/s" if std else "> 0 (claims C3-C5)"
+    base = noise_study.BASE_COUNTS
+
+    def g(x: Any, i: int = 0) -> Any:  # the value at h (a pair holds h and h / 2)
+        return x[i] if isinstance(x, list) else x
+
+    def fmt(x: Any, i: int = 0) -> str:
+        v = g(x, i)
+        return "—" if v is None else f"{v:.2g}"
+
+    def at(d: float) -> dict[str, Any]:
+        return n.get(f"tddob_accel_rho{d:g}", {})
 
     def where(d: float | None) -> str:
         if d is None:
-            return (f"never overtakes TD DOB (accelerometer densities up to {top:g} "
-                    "rad/s^2/sqrt(Hz))")
-        return (f"overtakes TD DOB from rho = {d:g} rad/s^2/sqrt(Hz) (sigma = "
-                f"{noise_study.accel_sigma(d, study.T):.3g} rad/s^2 per sample)")
+            return f"never overtakes TD DOB (accelerometer densities up to {top:g})"
+        if d == study.densities[0]:
+            return ("beats TD DOB at every accelerometer density, already with an exact "
+                    "accelerometer")
+        return f"overtakes TD DOB from rho = {d:g} rad/s^2/sqrt(Hz)"
 
     def enc(c: int | None) -> str:
         return "at no encoder of the sweep" if c is None else f"up to {c} counts per revolution"
 
-    def fmt(x: Any) -> str:
-        return "—" if x is None else f"{x:.3g}"
-
-    k1 = n.get(f"stddob_k1_counts{noise_study.BASE_COUNTS}", {})
+    td0, tdr, tdt = at(study.densities[0]), at(noise_study.REALISTIC_DENSITY), at(top)
+    free_td = n.get("tddob_accel_noise_free", {})
+    dmp = n.get(f"stddob_damped_counts{base}", {})
+    free_d = n.get("stddob_damped_noise_free", {})
+    k1 = n.get(f"stddob_k1_counts{base}", {})
+    growth = n.get("slowest_mode_at_goal", {})
+    gk1 = growth.get("stddob_k1", {}).get("growth_per_s")
+    gd = growth.get("stddob_damped", {})
     diff = {law: n.get(f"{law}_velocity_by_difference", {}) for law in noise_study.LAWS}
     diverging = [law for law, d in diff.items() if d.get("diverged_at_s") is not None]
     parts = [
-        f"At T = {study.T * 1e3:g} ms the paper's STD DOB "
-        f"{where(n['overtake_density_paper_stddob'])}; the damped STD DOB (D = "
-        f"{noise_study.STD_DAMPING:g} N m s/rad, not in the paper) "
-        f"{where(n['overtake_density_damped_stddob'])}. Against TD DOB with q̈ from the "
-        f"encoder, the paper's STD DOB wins on both error and chatter "
-        f"{enc(n['encoder_overtake_counts_paper_stddob'])}, the damped one "
-        f"{enc(n['encoder_overtake_counts_damped_stddob'])}",
+        f"In steady state ([{t0:g}, {t1:g}] s, T = {study.T * 1e3:g} ms, {len(study.seeds)} "
+        f"seeds) TD DOB with the {base}-count encoder holds {fmt(td0.get('error_rad'))} rad "
+        f"and {fmt(td0.get('chatter_Nm'))} N m of chatter with an exact accelerometer, "
+        f"{fmt(tdr.get('error_rad'))} rad and {fmt(tdr.get('chatter_Nm'))} N m at the MEMS "
+        f"density {noise_study.REALISTIC_DENSITY:g}, {fmt(tdt.get('error_rad'))} rad and "
+        f"{fmt(tdt.get('chatter_Nm'))} N m at {top:g}; without any noise (the negative "
+        f"control) {fmt(free_td.get('error_rad'))} rad and {fmt(free_td.get('chatter_Nm'))} "
+        "N m: its whole steady floor is the sensors'",
+        f"the damped STD DOB (D = {noise_study.STD_DAMPING:g} N m s/rad, not in the paper) "
+        f"holds {fmt(dmp.get('error_rad'))} rad and {fmt(dmp.get('chatter_Nm'))} N m with the "
+        f"same encoder and {where(n['overtake_density_damped_stddob'])} (at both plant "
+        "steps); without noise it holds "
+        f"{fmt(free_d.get('error_rad'))} rad and {fmt(free_d.get('chatter_Nm'))} N m and does "
+        "not beat TD DOB, so the difference is the sensors' noise: with an exact "
+        "accelerometer the encoder's quantisation alone lifts TD DOB's floor above the damped "
+        "STD DOB's, and the accelerometer's noise widens the gap "
+        f"({fmt(tdt.get('chatter_Nm'))} / {fmt(td0.get('chatter_Nm'))} N m from none to the "
+        "highest density). Its noise-free chatter "
+        f"({fmt(free_d.get('chatter_Nm'))} N m at h, {fmt(free_d.get('chatter_Nm'), 1)} at "
+        "h / 2) halves with the plant step: it is the fixed-step integration of Coulomb "
+        "friction's sgn(q̇) at rest, not the loop",
+        f"the paper's STD DOB is unstable on this arm (linear growth "
+        f"{'—' if gk1 is None else f'{gk1:+.2f}'} 1/s at the goal): over the window it is in "
+        f"its own limit cycle ({fmt(k1.get('error_rad'))} rad, {fmt(k1.get('chatter_Nm'))} "
+        "N m), whatever the sensor, and never overtakes",
+        f"the transient [0, {t0:g}] s is another matter: RMS error "
+        f"{fmt(td0.get('transient_error_rad'))} rad (TD DOB) and "
+        f"{fmt(dmp.get('transient_error_rad'))} rad (damped STD DOB), peak chatter over "
+        f"0.5 s pieces {fmt(td0.get('transient_peak_chatter_Nm'))} and "
+        f"{fmt(dmp.get('transient_peak_chatter_Nm'))} N m; the damped STD DOB's slowest mode "
+        f"is a lightly damped {gd.get('freq_Hz', math.nan):.0f} Hz pair at "
+        f"{gd.get('growth_per_s', math.nan):+.2f} 1/s, whose ringing a window inside the "
+        "first seconds would count as chatter",
         "TD DOB's torque contains -M̂ q̈ (eq. 14), so accelerometer noise reaches the torque "
         "directly with gain M̂: at the highest density the direct path predicts a chatter "
         f"max_i |row_i(M̂)| sigma = {fmt(n.get('predicted_tddob_chatter_at_top_Nm'))} N m; "
         f"simulated {fmt(n['tddob_chatter_at_top_Nm'])} N m",
-        "STD DOB has no acceleration input (accelerometer-to-torque gain 0), but the paper's "
-        f"STD DOB is unstable on this arm (linear growth {grow}): its settled error "
-        f"({fmt(k1.get('error_rad'))} rad) and chatter ({fmt(k1.get('chatter_Nm'))} N m) are "
-        "its own oscillation, whatever the sensor",
-        "with q̈ from the encoder, the second difference amplifies the quantisation by ~1/T^2 "
-        "before the low-pass, so that chatter falls ~4x per 2 bits of encoder",
+        "with q̈ from the encoder (sweep B), the second difference amplifies the quantisation "
+        "by ~1/T^2 before the low-pass; the damped STD DOB beats that TD DOB on both error "
+        f"and chatter {enc(n['encoder_overtake_counts_damped_stddob'])}",
     ]
     if diverging:
         parts.append(
@@ -325,15 +364,30 @@ def _frequency_hook(Ms: np.ndarray, T: float) -> str:
 
 def thesis_claims(T: float, *, tde: dict[str, Any], analysis_rows: Any = None,
                   progress: bool = False, seeds: tuple[int, ...] = noise_study.SEEDS,
-                  figures: bool = True) -> dict[str, Any]:
-    """C7 (the noise claim) and C8 (Section VI) at T, with what the report draws."""
+                  figures: bool = True, half_step: bool = True,
+                  substeps: int | None = None,
+                  densities: tuple[float, ...] = noise_study.ACCEL_DENSITIES,
+                  counts: tuple[int, ...] = noise_study.ENCODER_COUNTS) -> dict[str, Any]:
+    """C7 (the noise claim) and C8 (Section VI) at T, with what the report draws;
+    ``half_step``: C7's convergence check (the deciding runs again at half the plant step);
+    ``substeps``: the plant steps per period both start from (default h <= 0.1 ms)."""
     robot = runs.paper_robot()
     Ms = runs.paper_mhat(robot, "tde_safe")
-    study = noise_study.run_noise_study(T, seeds=seeds, progress=progress)
-    c7 = noise_study.evaluate_noise_claim(study, mhat_safe=Ms)
+    study = noise_study.run_noise_study(T, seeds=seeds, progress=progress,
+                                        half_step=half_step, substeps=substeps,
+                                        densities=densities, counts=counts)
+    c7 = noise_study.evaluate_noise_claim(study, mhat_safe=Ms,
+                                          modes=noise_study.slowest_modes(T))
     c7["mechanism"] = _noise_mechanism(study, c7, Ms, analysis_rows)
-    runs6 = section6.run_section6(T)
-    c8 = section6.evaluate_section6(runs6, T, mechanism=section6.mechanism(T))
+    # C8's verdict turns on the plant step (Coulomb friction at rest): refined until converged
+    conv6 = section6.converged_substeps(T, n0=substeps)
+    n6 = conv6["substeps"]
+    runs6 = section6.run_section6(T, substeps=n6)
+    fvg = {sc: section6.linear_growth(T, sc) for sc in section6.FV_SCALES}
+    c8 = section6.evaluate_section6(runs6, T, growth=fvg[1.0],
+                                    fv=section6.run_fv_sweep(T, substeps=n6), fv_growth=fvg,
+                                    boundary=section6.fv_boundary(T), convergence=conv6)
+    c8["mechanism"] = section6.mechanism(T, c8)
     out: dict[str, Any] = {"claims": [c7, c8]}
     if figures:
         out.update(noise=study, section6=runs6)
@@ -356,6 +410,134 @@ def large_amplitude_numbers(T: float, results: dict[str, Any], rows: Any) -> dic
             "_long_run": results["stddob_k1"], "_sticking": sticking}
 
 
+def tde_numbers() -> dict[str, Any]:
+    """The TDE condition of eq. (24)'s M̂ on two_link, its safe alpha and the radius at q(0)
+    and at the goal."""
+    from tddob.model import inertia
+
+    robot = runs.paper_robot()
+    Mh = inertia.constant_part(robot)
+    rep = inertia.tde_condition(robot, Mh)
+    tde = dict(rep.to_dict(), safe_alpha=inertia.tde_safe(rep))
+    for name, q in (("radius_at_q0", runs.Q0), ("radius_at_goal", runs.Q_GOAL)):
+        lam = inertia.pencil_eigenvalues(robot.mass_matrix(q), Mh)
+        tde[name] = float(max(abs(1.0 - lam[0]), abs(1.0 - lam[-1])))
+    return tde
+
+
+def divergence_by_loop(T: float, key: str = "tddob_sensor", *, duration: float = 3.0,
+                       substeps: int | None = None) -> dict[str, float | None]:
+    """When the run ``key`` diverges on each loop strategy (reference, fused; batched) [s].
+
+    An unstable mode seeded by rounding (TD DOB's 500 Hz mode with eq. 24's M̂) passes the
+    divergence bound at a time that depends on the order of the floating-point operations,
+    so a divergence time is stated as the range over the loops, beside the predicted growth.
+    """
+    from tddob.loop.batched import simulate_batch
+
+    run = next(r for r in runs.RUNS if r.key == key)
+    sc = runs.scenario(run, T, duration=duration, substeps=substeps)
+    out: dict[str, float | None] = {}
+    for loop in ("reference", "fused"):
+        out[loop] = sc.replace(loop=loop).run().diverged_at
+    b = sc.build()
+    out["batched"] = simulate_batch([b.plant], b.controller, b.reference, T=T,
+                                    duration=duration, q0=b.q0,
+                                    substeps=b.sim_kwargs["substeps"], seeds=[0])[0].diverged_at
+    return out
+
+
+def headline(T: float, *, tde: dict[str, Any], rows: list[dict[str, Any]],
+             substeps: int | None = None) -> dict[str, Any]:
+    """The numbers the README's claims table quotes, each computed here (claims.json's
+    ``headline``; tests/test_readme_claims.py holds the README to a fresh one)."""
+    from tddob.analysis import LinearPlant
+    from tddob.analysis.closed_forms import stddob_fast_growth_mimo
+    from tddob.model import inertia
+
+    def rows_of(fig: str, where: str | None = None) -> list[dict[str, Any]]:
+        return [r for r in rows if r["figure"] == fig and (where is None or r["where"] == where)]
+
+    div = divergence_by_loop(T, substeps=substeps)
+    times = [t for t in div.values() if t is not None]
+    c2 = rows_of("Fig. 8", "initial")
+    robot = runs.paper_robot()
+    plant = LinearPlant.from_robot(robot, runs.Q_GOAL, viscous=runs.FV, gravity="linearised")
+    Mh = inertia.constant_part(robot)
+    g0 = stddob_fast_growth_mimo(plant.M, Mh, 0 * plant.B, runs.KP, runs.KD)
+    gb = stddob_fast_growth_mimo(plant.M, Mh, plant.B, runs.KP, runs.KD)
+    b_needed = float(np.max(runs.FV * np.asarray(g0) / (np.asarray(g0) - np.asarray(gb))))
+    std_goal = rows_of("Fig. 10", "goal")
+    return {
+        "T_ms": T * 1e3,
+        "tde_safe_alpha": float(tde["safe_alpha"]),
+        "tde_radius_at_q0": float(tde["radius_at_q0"]),
+        "tde_violation_fraction": float(tde["violation_fraction"]),
+        "c2_divergence_by_loop_s": div,
+        "c2_divergence_range_s": [min(times), max(times)] if times else None,
+        "c2_predicted_growth_per_s": c2[0]["growth"] if c2 else None,
+        "c2_predicted_freq_Hz": c2[0]["freq"] if c2 else None,
+        "stddob_growth_at_goal_per_s": std_goal[0]["growth"] if std_goal else None,
+        "stddob_growth_worst_per_s": max(r["growth"] for r in rows_of("Fig. 10")),
+        "stddob_b_needed_at_goal_Nm_s_rad": b_needed,
+        "stddob_damping_needed_Nm_s_rad": b_needed - runs.FV,
+        "plant_viscous_Nm_s_rad": runs.FV,
+        "stddob_gain_ratio": runs.KD / (T * runs.KP),
+        "c7_damping_Nm_s_rad": noise_study.STD_DAMPING,
+        "c7_window_s": [noise_study.SETTLE, noise_study.DURATION],
+        "c8_fv_boundary_scale": section6.fv_boundary(T),
+        "c8_stddob_growth_at_half_fv_per_s": section6.linear_growth(T, 0.5)["stddob"],
+        "c8_chatter_share_pct": 100 * section6.CHATTER_SHARE,
+        "default_plant_step_ms": runs.MAX_PLANT_STEP * 1e3,
+    }
+
+
+def _add_headline(claims: list[dict[str, Any]], head: dict[str, Any]) -> None:
+    """The headline numbers into the claims they explain (numbers and mechanism)."""
+    from tddob.paper.claims import rounded
+
+    by = {c["id"]: c for c in claims}
+    rng = head["c2_divergence_range_s"]
+    if "C2" in by and rng:
+        c2 = by["C2"]
+        c2["numbers"]["sensor_eq24_diverged_by_loop_s"] = rounded(head["c2_divergence_by_loop_s"])
+        c2["numbers"]["sensor_eq24_diverged_range_s"] = rounded(rng)
+        c2["mechanism"] += (
+            f"; the causal TD DOB with eq. (24)'s M̂ diverges between {rng[0]:.3g} and "
+            f"{rng[1]:.3g} s depending on the loop strategy (reference, fused, batched): its "
+            f"{head['c2_predicted_freq_Hz']:.3g} Hz mode, growing at "
+            f"{head['c2_predicted_growth_per_s']:+.3g} 1/s, is seeded by rounding, so the "
+            "time at which it passes the divergence bound depends on the order of the "
+            "floating-point operations; the growth rate does not")
+    for cid in ("C3", "C4", "C5"):
+        if cid in by:
+            by[cid]["mechanism"] += (
+                f"; at the goal the stiffest pencil mode needs b = "
+                f"{head['stddob_b_needed_at_goal_Nm_s_rad']:.3g} N m s/rad "
+                f"(eq. 22 gives {head['plant_viscous_Nm_s_rad']:g}): a damping D >= "
+                f"{head['stddob_damping_needed_Nm_s_rad']:.3g} N m s/rad outside the "
+                "accumulator fixes it (the condition is on the arm's M(q), not on M̂)")
+
+
+def half_step_check(results: dict[str, Any], claims: list[dict[str, Any]], T: float,
+                    substeps: int | None = None, *,
+                    mechanisms: dict[str, str] | None = None) -> dict[str, Any]:
+    """The convergence check of C1-C6: every Section V run again at half the plant step
+    (``tddob.loop.check_convergence`` per run), the claims judged again on those runs; a
+    claim whose verdict changes is marked undetermined. Returns the per-run checks."""
+    from tddob.loop.convergence import check_convergence
+    from tddob.paper.claims import UNCONVERGED
+
+    n = runs.default_substeps(T) if substeps is None else int(substeps)
+    fine = runs.run_paper(T, runs.LONG_HORIZON, substeps=2 * n, tau_limit=None)
+    fine_claims, _, _ = claims_at(fine, mechanisms=mechanisms)
+    for c, f in zip(claims, fine_claims, strict=True):
+        c["numbers"]["verdict_at_half_step"] = f["verdict"]
+        if f["verdict"] != c["verdict"]:
+            c["verdict"] = UNCONVERGED
+    return {k: check_convergence(results[k], fine=fine[k]).to_dict() for k in results}
+
+
 def _verdicts_at(Ts: tuple[float, ...], tde: dict[str, Any]) -> dict[float, dict[str, str]]:
     """Every claim's verdict at each T of ``Ts`` (C1-C8; no figures, no progress bars)."""
     verdicts = {}
@@ -365,7 +547,7 @@ def _verdicts_at(Ts: tuple[float, ...], tde: dict[str, Any]) -> dict[float, dict
         acc = (runs.run_paper(t, 0.2, keys=["stddob_k1"], tau_limit=None)["stddob_k1"]
                if every > 1 else None)
         c_t, _, _ = claims_at(res_t, accumulator_run=acc)
-        c_t += thesis_claims(t, tde=tde, figures=False,
+        c_t += thesis_claims(t, tde=tde, figures=False, half_step=False,
                              seeds=noise_study.SEEDS if t >= 1e-3 else noise_study.SEEDS[:2])[
                                  "claims"]
         verdicts[t] = {c["id"]: c["verdict"] for c in c_t}
@@ -386,20 +568,13 @@ def reproduce(out: str | Path = "out/paper", *, T: float = 1e-3,
         workers: 1 computes the other T's verdicts in one second process (the machine's
             second core) while this one does T; 0 does everything in this process.
     """
-    from tddob.model import inertia
     from tddob.paper.loops import paper_loops
 
     t0 = time.perf_counter()
     T = val.positive_scalar("T", T)
     other = tuple(val.positive_scalar("other_T", t) for t in other_T)
     out = Path(out)
-    robot = runs.paper_robot()
-    Mh = inertia.constant_part(robot)
-    rep = inertia.tde_condition(robot, Mh)
-    tde = dict(rep.to_dict(), safe_alpha=inertia.tde_safe(rep))
-    for name, q in (("radius_at_q0", runs.Q0), ("radius_at_goal", runs.Q_GOAL)):
-        lam = inertia.pencil_eigenvalues(robot.mass_matrix(q), Mh)
-        tde[name] = float(max(abs(1.0 - lam[0]), abs(1.0 - lam[-1])))
+    tde = tde_numbers()
     todo = tuple(t for t in other if not math.isclose(t, T))
     pool = pending = None
     if todo and workers > 0:  # the other T in a second process while this one does T
@@ -415,7 +590,11 @@ def reproduce(out: str | Path = "out/paper", *, T: float = 1e-3,
         results = runs.run_paper(T, runs.LONG_HORIZON, progress=progress, substeps=substeps,
                                   tau_limit=None)
         claims, m5, m20 = claims_at(results, mechanisms=mech)
-        extra = thesis_claims(T, tde=tde, analysis_rows=rows, progress=progress)
+        convergence = half_step_check(results, claims, T, substeps, mechanisms=mech)
+        head = headline(T, tde=tde, rows=rows, substeps=substeps)
+        _add_headline(claims, head)
+        extra = thesis_claims(T, tde=tde, analysis_rows=rows, progress=progress,
+                              substeps=substeps)
         claims += extra["claims"]
         verdicts: dict[float, dict[str, str]] = {T: {c["id"]: c["verdict"] for c in claims}}
         for t, v in (pending.result() if pending is not None else _verdicts_at(todo, tde)).items():
@@ -425,14 +604,24 @@ def reproduce(out: str | Path = "out/paper", *, T: float = 1e-3,
             pool.shutdown(wait=pending is not None and pending.done(), cancel_futures=True)
     rec = recommend(T) if recommend_controller else None
     large = large_amplitude_numbers(T, results, rows)
+    # the torque-rate-limit and robustness studies (tddob.paper.interface, .robustness): their
+    # own files; their sections and numbers into claims.json (REPORT.md is claims.json rendered)
+    out.mkdir(parents=True, exist_ok=True)
+    inter_files, inums, ilin = interface.run_and_write(out, T, substeps=substeps,
+                                                       progress=progress)
+    robust_files, rnums = robustness.run_and_write(out, T, substeps=substeps,
+                                                   recommended=rec, large=large)
+    sections = [{"id": "interface", "numbers": {"cases": inums, "analysis": ilin},
+                 "markdown": "\n".join(interface.markdown(inums, ilin))},
+                {"id": "robustness", "numbers": rnums,
+                 "markdown": "\n".join(robustness.markdown(rnums))}]
+    section_files = {**inter_files, **robust_files}
     wall = time.perf_counter() - t0
     files = report.write_outputs(out, T=T, results=results, claims=claims, metrics5=m5,
                                  metrics20=m20, verdicts_by_T=verdicts, analysis_rows=rows,
                                  tde=tde, recommendation=rec, wall_time=wall,
-                                 extras={**extra, "large": large})
-    files.update(interface.write(out, T, substeps=substeps, progress=progress,
-                                 report=files["REPORT.md"]))
-    files.update(robustness.write(out, T, substeps=substeps, report=files["REPORT.md"],
-                                  recommended=rec, large=large))
+                                 extras={**extra, "large": large, "headline": head,
+                                         "convergence": convergence,
+                                         "sections": sections, "files": section_files})
     return ReproduceResult(T=T, claims=claims, verdicts_by_T=verdicts, results=results,
                            files=files, recommendation=rec, wall_time=wall)

@@ -218,12 +218,14 @@ def markdown(d: dict[str, Any]) -> list[str]:
     return out
 
 
-def write(out: str | Path, T: float = 1e-3, *, substeps: int | None = None,
-          report: str | Path | None = None, recommended: dict[str, Any] | None = None,
-          large: dict[str, Any] | None = None, n: int | None = None) -> dict[str, str]:
-    """Compute the section, write ``robustness.json`` and ``fig_robustness.png`` into
-    ``out`` and append the section to ``report`` (REPORT.md) when given."""
-    from tddob.io import json_ready, write_json, write_text
+def run_and_write(out: str | Path, T: float = 1e-3, *, substeps: int | None = None,
+                  recommended: dict[str, Any] | None = None,
+                  large: dict[str, Any] | None = None,
+                  n: int | None = None) -> tuple[dict[str, str], dict[str, Any]]:
+    """Compute the section's numbers, write ``robustness.json`` and ``fig_robustness.png``
+    into ``out``: (the files written, the numbers for :func:`markdown`); the reproduction
+    puts the section and its numbers into claims.json."""
+    from tddob.io import json_ready, write_json
 
     out = Path(out)
     d = compute(T, substeps=substeps, n=n, recommended=recommended, large=large)
@@ -232,6 +234,18 @@ def write(out: str | Path, T: float = 1e-3, *, substeps: int | None = None,
     if fig is not None:
         fig.plot(out / "fig_robustness.png")
         files["fig_robustness.png"] = str(out / "fig_robustness.png")
+    return files, d
+
+
+def write(out: str | Path, T: float = 1e-3, *, substeps: int | None = None,
+          report: str | Path | None = None, recommended: dict[str, Any] | None = None,
+          large: dict[str, Any] | None = None, n: int | None = None) -> dict[str, str]:
+    """Compute the section, write ``robustness.json`` and ``fig_robustness.png`` into
+    ``out`` and append the section to ``report`` (REPORT.md) when given."""
+    from tddob.io import write_text
+
+    files, d = run_and_write(out, T, substeps=substeps, recommended=recommended, large=large,
+                             n=n)
     if report is not None:
         text = Path(report).read_text(encoding="utf-8").rstrip("\n")
         write_text(report, text + "\n\n" + "\n".join(markdown(d)) + "\n")
