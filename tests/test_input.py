@@ -390,3 +390,26 @@ def test_a_bad_case_is_an_error_row_and_the_rest_of_its_task_runs(tmp_path) -> N
     assert any("Kp: expected a number or a list of numbers" in m for m in msgs), msgs
     again = run_sweep(sweep, tmp_path / "st", progress=False)  # done: error rows are rows
     assert (again.n_skipped, again.n_run) == (4, 0)
+
+
+# ------------------------------------------------------------------ quiet refusals
+def test_no_warning_reaches_stderr_before_the_one_line_refusal(tmp_path, capsys) -> None:
+    from tddob.cli import main
+
+    rc = main(["simulate", "two_link", "--reference", "quintic", "--move-time", "1e-300",
+               "--out", str(tmp_path / "s"), "--duration", "0.01", "--no-plots"])
+    err = capsys.readouterr().err
+    assert rc == 2 and len(err.strip().splitlines()) == 1, err
+    assert err.startswith("tddob: error: reference:"), err
+
+
+def test_the_warnings_of_a_run_are_in_its_result() -> None:
+    from tddob.references import ReferenceLimitWarning
+
+    s = Scenario.from_dict({"robot": "two_link", "duration": 0.01, "check_reference": "warn",
+                            "reference": {"kind": "step", "q_goal": [9.0, 0.0]}})
+    with pytest.warns(ReferenceLimitWarning):  # still shown, as before
+        r = s.run()
+    assert any("ReferenceLimitWarning" in w and "joint1" in w for w in r.metadata["warnings"])
+    assert "warnings" not in Scenario.from_dict({"robot": "two_link",
+                                                 "duration": 0.01}).run().metadata

@@ -6,7 +6,9 @@ the parsed arguments and returning an exit code. Modules are discovered, so addi
 subcommand is adding a file.
 
 Errors from the project's tree are printed as one line, without a traceback, and the
-command exits with status 2; so are the operating system's (a folder that cannot be
+command exits with status 2 (the warnings raised before a refusal are not shown: the
+refusal says what is wrong; a command that ends well shows its warnings at the end, one
+line each); so are the operating system's (a folder that cannot be
 written, a full disk: ``OSError``) and running out of memory (a run too long for RAM).
 A closed stdout (``tddob ... | head``) ends the command quietly.
 """
@@ -154,9 +156,14 @@ def _main(argv: Sequence[str] | None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
+    caught: list[warnings.WarningMessage] = []
     try:
-        return int(args.func(args) or 0)
-    except TddobError as e:
+        with warnings.catch_warnings(record=True) as caught:
+            code = int(args.func(args) or 0)
+        for w in caught:  # a command that ends well shows its warnings (one line each)
+            warnings.showwarning(w.message, w.category, w.filename, w.lineno)
+        return code
+    except TddobError as e:  # a refusal is its one line: the warnings before it are not shown
         print(f"tddob: error: {_one_line(e)}", file=sys.stderr)
         return 2
     except BrokenPipeError:  # the reader went away (| head): stop quietly

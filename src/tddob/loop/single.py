@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from typing import Any
 
 import numpy as np
@@ -72,6 +73,27 @@ def simulate(plant: Plant, controller: Any, reference: Reference, *, T: float | 
         ConfigError / ShapeError: invalid arguments; SimulationError: the controller
         does not follow the protocol.
     """
+    caught: list[warnings.WarningMessage] = []
+    try:
+        with warnings.catch_warnings(record=True) as caught:  # the caller's filters hold
+            result = _simulate(plant, controller, reference, T=T, duration=duration, q0=q0,
+                               v0=v0, substeps=substeps, integrator=integrator,
+                               log_every=log_every, seed=seed, progress=progress,
+                               q_bound=q_bound, v_bound=v_bound,
+                               check_reference=check_reference, loop=loop)
+    finally:
+        for w in caught:  # shown as before, after the run (or its refusal)
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    if caught:  # the warnings that belong to this run are part of its Result
+        result.metadata["warnings"] = [
+            f"{w.category.__name__}: {' '.join(str(w.message).split())}" for w in caught]
+    return result
+
+
+def _simulate(plant: Plant, controller: Any, reference: Reference, *, T: float | None,
+              duration: float, q0: Any, v0: Any, substeps: int | str, integrator: str,
+              log_every: int, seed: int | None, progress: bool, q_bound: float,
+              v_bound: float, check_reference: str, loop: str) -> Result:
     if not isinstance(plant, Plant):
         raise ConfigError(f"plant: expected a tddob Plant, got {type(plant).__name__}")
     robot = plant.robot
