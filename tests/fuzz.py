@@ -22,14 +22,20 @@ WORKER = Path(__file__).resolve().parent / "_fuzz_worker.py"
 
 
 def run_tasks(tasks: list[dict[str, Any]], tmp: Path, *, task_timeout: float = 60.0,
-              ) -> list[dict[str, Any]]:
-    """Every task's outcome (``outcome`` = crash / hang for one the worker died on)."""
+              mem_bytes: int | None = None) -> list[dict[str, Any]]:
+    """Every task's outcome (``outcome`` = crash / hang for one the worker died on).
+
+    Args:
+        mem_bytes: the worker's address-space cap (None: none).
+    """
     tmp.mkdir(parents=True, exist_ok=True)
     tfile, rfile = tmp / "tasks.json", tmp / "results.jsonl"
     tfile.write_text(json.dumps(tasks))
     rfile.write_text("")
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(
         [str(Path(__file__).resolve().parents[1] / "src"), os.environ.get("PYTHONPATH", "")])}
+    if mem_bytes is not None:
+        env["TDDOB_FUZZ_MEM_BYTES"] = str(int(mem_bytes))
     results: dict[int, dict[str, Any]] = {}
     start = 0
     while start < len(tasks):

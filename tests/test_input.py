@@ -15,6 +15,7 @@ from tddob import _input as inp
 from tddob.errors import ConfigError
 from tddob.result import Result
 from tddob.scenario import Scenario
+from tddob.sweep.store import StoreWarning
 
 
 def _one_line(info: pytest.ExceptionInfo[BaseException], *needles: str) -> str:
@@ -106,12 +107,10 @@ def test_the_specs_say_key_expected_and_got() -> None:
     ({"T": -1e-3}, "T: expected a finite number > 0"),
     ({"log_every": 0}, "log_every: expected an integer in [1,"),
     ({"metrics": {"t_start": -1.0}}, "metrics.t_start: expected a finite number >= 0"),
-    ({"reference": {"kind": "quintic", "move_time": 1e-300}}, None),
+    ({"reference": {"kind": "quintic", "move_time": 1e-300}}, "move_time: expected a move "
+                                                               "time >= 1e-07 s"),
 ])
-def test_from_dict_goes_through_the_schema(bad: dict, needle: str | None) -> None:
-    if needle is None:  # a tiny move time is a valid number: refused later, not here
-        Scenario.from_dict({"robot": "two_link", **bad})
-        return
+def test_from_dict_goes_through_the_schema(bad: dict, needle: str) -> None:
     with pytest.raises(ConfigError) as info:
         Scenario.from_dict({"robot": "two_link", **bad})
     _one_line(info, needle)
@@ -372,7 +371,7 @@ def test_a_fifo_manifest_or_part_never_hangs(tmp_path) -> None:
     _one_line(info, "a FIFO")
     os.unlink(tmp_path / "manifest.json")
     os.mkfifo(tmp_path / "parts" / "part-000001-ab.parquet")
-    with pytest.warns(RuntimeWarning, match="a FIFO"):  # a damaged part: set aside
+    with pytest.warns(StoreWarning, match="a FIFO"):  # a damaged part: set aside
         assert len(read_store(tmp_path)) == 0
 
 
@@ -400,7 +399,7 @@ def test_no_warning_reaches_stderr_before_the_one_line_refusal(tmp_path, capsys)
                "--out", str(tmp_path / "s"), "--duration", "0.01", "--no-plots"])
     err = capsys.readouterr().err
     assert rc == 2 and len(err.strip().splitlines()) == 1, err
-    assert err.startswith("tddob: error: reference:"), err
+    assert err.startswith("tddob: error: --move-time: expected a move time >= 1e-07 s"), err
 
 
 def test_the_warnings_of_a_run_are_in_its_result() -> None:

@@ -18,6 +18,7 @@ from pathlib import Path
 import pytest
 
 from tddob.sweep import Sweep, SweepStore, read_store, run_sweep
+from tddob.sweep.store import StoreWarning
 
 CFG = '[base]\nrobot = "two_link"\nduration = 0.2\n[grid]\nT = [0.001, 0.002, 0.003, 0.004]\n'
 
@@ -56,7 +57,7 @@ def test_a_damaged_listed_part_is_set_aside_and_its_case_reruns(tmp_path: Path,
     assert victim.name in {e["file"] for e in st.manifest()["parts"]}  # the manifest lists it
     _damage(victim, how)
     # --summary's read: no traceback, the damaged part set aside with a warning
-    with pytest.warns(RuntimeWarning, match="damaged"):
+    with pytest.warns(StoreWarning, match="damaged"):
         df = read_store(store)
     assert len(df) == 3 and victim.with_name(victim.name + ".damaged").exists()
     rep = run_sweep(sw, store, progress=False)  # resume: only the lost case runs
@@ -72,7 +73,7 @@ def test_a_damaged_part_found_on_resume_before_any_read(tmp_path: Path) -> None:
     store = tmp_path / "s"
     run_sweep(sw, store, progress=False)
     _damage(SweepStore(store).part_files()[0], "zeroed")
-    with pytest.warns(RuntimeWarning, match="damaged"):
+    with pytest.warns(StoreWarning, match="damaged"):
         rep = run_sweep(sw, store, progress=False)
     assert (rep.n_skipped, rep.n_run) == (3, 1) and rep.complete
 
@@ -84,7 +85,7 @@ def test_a_part_with_rows_other_than_listed_is_set_aside(tmp_path: Path) -> None
     st = SweepStore(store)
     a, b = st.part_files()[:2]
     b.write_bytes(a.read_bytes())  # a sound Parquet file, but not the one the manifest lists
-    with pytest.warns(RuntimeWarning, match="SHA-256"):
+    with pytest.warns(StoreWarning, match="SHA-256"):
         df = read_store(store)
     assert len(df) == 3
 

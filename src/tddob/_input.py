@@ -516,8 +516,7 @@ class Kinded(Spec):
         if kind not in self.kinds:
             raise ConfigError(f"{where}.kind: expected one of {', '.join(self.kinds)}; got "
                               f"{short(kind)}")
-        self.kinds[kind].check({k: v for k, v in value.items() if k != "kind"},
-                               f"{where} ({kind})")
+        self.kinds[kind].check({k: v for k, v in value.items() if k != "kind"}, where)
 
 
 def validate(spec: Spec, value: Any, where: str = "") -> None:

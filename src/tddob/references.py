@@ -44,6 +44,16 @@ __all__ = [
 ]
 
 
+def move_time(name: str, value: Any) -> float:
+    """A move's duration [s]: finite, >= MIN_T (shorter, its 1/D^2 terms underflow to 0 /
+    0 before any limit can say what is wrong)."""
+    D = val.positive_scalar(name, value)
+    if D < val.MIN_T:
+        raise ConfigError(f"{name}: expected a move time >= {val.MIN_T:g} s (the shortest "
+                          f"sampling time), got {D!r}")
+    return D
+
+
 class ReferenceLimitWarning(UserWarning):
     """A reference leaves the joint limits (``on_violation="warn"``)."""
 
@@ -313,7 +323,7 @@ class Quintic(_StartGoal, Reference):
         _set(self, "q0", q0)
         _set(self, "q1", _vec("q1", self.q1, q0.size))
         _set(self, "nv", q0.size)
-        _set(self, "duration", val.positive_scalar("duration", self.duration))
+        _set(self, "duration", move_time("duration", self.duration))
         _set(self, "t0", val.nonnegative_scalar("t0", self.t0))
         _set(self, "_dq", np.asarray(self.q1 - self.q0))
 

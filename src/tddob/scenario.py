@@ -145,7 +145,7 @@ def _kinded(where: str, value: Mapping[str, Any],
             kinds: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:
     """A table with a ``kind`` (default "step") among ``kinds``, filled from its defaults."""
     kind = value.get("kind", "step")
-    if kind not in kinds:
+    if not isinstance(kind, str) or kind not in kinds:
         raise ConfigError(f"{where}.kind: expected one of {', '.join(kinds)}; got {kind!r}")
     rest = {k: v for k, v in value.items() if k != "kind"}
     return {"kind": kind, **_table(f"{where} ({kind})", rest, kinds[kind])}
@@ -275,6 +275,12 @@ def normalise(case: Mapping[str, Any]) -> dict[str, Any]:
 
 
 # ------------------------------------------------------------------------ schema
+def _move_time(name: str, value: Any) -> float:
+    from tddob.references import move_time
+
+    return move_time(name, value)
+
+
 def _schema() -> inp.Table:
     """The one declared schema of a normalised scenario (see the module docstring)."""
     num = inp.Num(finite=False)  # any number: its use decides (a per-joint check, ...)
@@ -287,7 +293,7 @@ def _schema() -> inp.Table:
     reference = inp.Kinded({
         "step": inp.Table({"q_start": opt(vec), "q_goal": opt(vec), "t0": time}),
         "quintic": inp.Table({"q_start": opt(vec), "q_goal": opt(vec), "t0": time,
-                              "move_time": inp.Num(checker=val.positive_scalar)}),
+                              "move_time": inp.Num(checker=_move_time)}),
         "trapezoidal": inp.Table({"q_start": opt(vec), "q_goal": opt(vec), "t0": time,
                                   "v_max": positive, "a_max": positive}),
         "sinusoid": inp.Table({"q_start": opt(vec), "amplitude": vec, "freq": nonneg}),
@@ -698,9 +704,9 @@ class Scenario:
             raise ConfigError(f"path: expected a file path, got {type(path).__name__}")
         text = inp.read_text(path, what="scenario")
         label = inp.label_of(path)
-        if Path(path).suffix.lower() == ".toml":
-            return cls.from_dict(inp.toml_loads(text, label))
-        return cls.from_json(text, label=label)
+        data = (inp.toml_loads(text, label) if Path(path).suffix.lower() == ".toml"
+                else inp.json_loads(text, label))
+        return _named(label, cls.from_dict, data)
 
     def save(self, path: str | Path) -> Path:
         """Write the scenario (atomically): TOML for a ``.toml`` path, JSON otherwise;
@@ -788,6 +794,18 @@ class Scenario:
                           **b.sim_kwargs)
         result.metadata["scenario"] = self.to_dict()
         return result
+
+
+def _named(label: str, fn: Any, data: Any) -> Any:
+    """``fn(data)``, a refusal's message prefixed with the file it came from."""
+    from tddob.errors import TddobError
+
+    try:
+        return fn(data)
+    except TddobError as e:
+        if str(e).startswith(label):
+            raise
+        raise type(e)(f"{label}: {e}") from None
 
 
 def _drop_none(x: Any) -> Any:

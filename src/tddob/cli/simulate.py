@@ -271,10 +271,11 @@ def flag_names(e: Exception) -> Exception:
 def _check_numbers(args: argparse.Namespace) -> None:
     """The flags' own names in the errors, before anything is built or run."""
     from tddob import _validate as val
+    from tddob.references import move_time
 
     val.positive_scalar("--T", args.T)
     val.positive_scalar("--duration", args.duration)
-    val.positive_scalar("--move-time", args.move_time)
+    move_time("--move-time", args.move_time)
     val.nonnegative_scalar("--t0", args.t0)
     val.nonnegative_scalar("--disturbance-t0", args.disturbance_t0)
     if args.smooth_velocity is not None:

@@ -263,8 +263,11 @@ def load_sweep(path: str | Path) -> Sweep:
     if not isinstance(path, (str, Path)):
         raise ConfigError(f"path: expected a sweep file path, got {type(path).__name__}")
     p = Path(path)
-    config = inp.toml_loads(inp.read_text(p, what="sweep"), inp.label_of(p))
+    label = inp.label_of(p)
+    config = inp.toml_loads(inp.read_text(p, what="sweep"), label)
     config.setdefault("sweep", {})
     if isinstance(config["sweep"], dict):
         config["sweep"].setdefault("name", p.stem)
-    return Sweep.from_dict(config)
+    from tddob.scenario import _named
+
+    return _named(label, Sweep.from_dict, config)  # type: ignore[no-any-return]

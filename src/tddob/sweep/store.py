@@ -45,7 +45,11 @@ from tddob import _input as inp
 from tddob.errors import ConfigError, DependencyMissingError
 from tddob.io import atomic_path, write_json
 
-__all__ = ["SweepStore", "read_store", "STORE_FORMAT"]
+__all__ = ["SweepStore", "read_store", "STORE_FORMAT", "StoreWarning"]
+
+
+class StoreWarning(UserWarning):
+    """A store healed itself: a damaged part was set aside (its cases run again)."""
 
 STORE_FORMAT = 1
 #: the largest part file read [bytes] (a part holds one batch of rows)
@@ -183,7 +187,7 @@ class SweepStore:
                 with contextlib.suppress(FileNotFoundError):
                     p.rename(aside)
                 warnings.warn(f"store: part {p} is damaged ({why}); set aside as {aside.name}, "
-                              "its cases run again on resume", RuntimeWarning, stacklevel=2)
+                              "its cases run again on resume", StoreWarning, stacklevel=2)
                 continue
             out.append((p, table))
         return out
