@@ -11,10 +11,12 @@ keys are sorted. The case id is the first 16 hex digits of the SHA-256 of that
 canonical JSON, so it does not depend on key order, on ``1`` vs ``1.0``, or on
 whether a default was written out.
 
-Values are *not* validated here (a negative T is a case that fails, recorded as a row
-with its reason, never a sweep that stops); only the structure is (unknown keys, a
-grid axis that is not a list, a key both in ``[grid]`` and in a case), since a typo
-there would silently sweep the wrong thing.
+Values are *not* validated here: each case meets the Scenario's schema
+(:data:`tddob.scenario.SCHEMA`) when its task builds it, so a negative T is a case that
+fails, recorded as a row with its reason, never a sweep that stops. Only the structure
+is (unknown keys, a grid axis that is not a list, a key both in ``[grid]`` and in a
+case), since a typo there would silently sweep the wrong thing, and the number of cases,
+counted before anything is expanded (at most :data:`MAX_CASES`).
 """
 
 from __future__ import annotations
