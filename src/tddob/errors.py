@@ -81,7 +81,8 @@ class NoMovableJointError(URDFStructureError):
 
 
 class MimicJointError(URDFStructureError):
-    """Mimic joints are refused (a mimic couples joints that tddob controls independently)."""
+    """A ``<mimic>`` Pinocchio cannot build: a missing or fixed primary, a chain of mimics,
+    a primary below its follower, configurations of different sizes."""
 
 
 class InertialError(URDFError):

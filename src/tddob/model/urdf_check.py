@@ -2,9 +2,9 @@
 
 Pinocchio's URDF parser (urdfdom) accepts much that it should not, and silently: an
 unparsable ``<mass value="5 ">`` drops the whole ``<inertial>`` (the link becomes
-massless), a negative mass gives a garbage M(q), a zero axis gives NaNs, mimic tags
-are ignored, a floating root gives a 7-DOF free flyer. The rest it reports as a bare
-``ValueError``. This module therefore
+massless), a negative mass gives a garbage M(q), a zero axis gives NaNs, a mimic whose
+primary lies below it fails deep in the parser, a floating root gives a 7-DOF free
+flyer. The rest it reports as a bare ``ValueError``. This module therefore
 
 1. reads the bytes itself (size-capped, regular files only, UTF-8 only, no DOCTYPE or
    ENTITY declarations: a URDF needs neither, and refusing them closes the
