@@ -273,3 +273,12 @@ def test_viz_of_a_file_that_is_no_result_and_no_urdf_says_so(tmp_path, capsys):
     assert main(["viz", str(page), "--out", str(tmp_path / "x.html")]) == 2
     err = capsys.readouterr().err
     assert "is neither a Result (.npz) nor a URDF" in err and "DOCTYPE" not in err, err
+
+
+def test_the_panda_by_path_ending_at_its_hand_is_the_catalog_arm():
+    by_tip = load_robot(_erd(PANDA), tip="panda_hand")
+    catalog_arm = load_robot("panda")
+    assert by_tip.joint_names == catalog_arm.joint_names
+    assert set(by_tip.locked_joints) == {"panda_finger_joint1", "panda_finger_joint2"}
+    q = catalog_arm.random_configuration(np.random.default_rng(0))
+    assert np.array_equal(by_tip.mass_matrix(q), catalog_arm.mass_matrix(q))
