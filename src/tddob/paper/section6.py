@@ -489,6 +489,19 @@ def mechanism(T: float, claim: dict[str, Any] | None = None) -> str:
                  "error is within "
                  f"{max(n['pd_control_rms_ratio_vs_tddob']):.3g}x of TD DOB's: an RMS ratio "
                  "alone is the step's transient")
+    hist = n.get("plant_step_check") or []
+    if len(hist) >= 2 and "stddob_chatter_Nm" in n:
+        lim = n.get("chatter_bound_Nm") or [math.nan, math.nan]
+        first = hist[0]
+        text += (f"; at the converged plant step (h = T / {n.get('plant_substeps')}) STD DOB's "
+                 "steady chatter is "
+                 f"{', '.join(f'{x:.3g}' for x in n['stddob_chatter_Nm'])} N m against the bound "
+                 f"{', '.join(f'{x:.3g}' for x in lim)} N m (TD DOB "
+                 f"{', '.join(f'{x:.3g}' for x in n['tddob_chatter_Nm'])} N m); at h = "
+                 f"{first['h_s'] * 1e6:.3g} µs it read "
+                 f"{', '.join(f'{x:.3g}' for x in first['stddob_chatter_Nm'])} N m: the "
+                 "coarser fixed step hid it (what the step changes is how Coulomb friction's "
+                 "sgn(q̇), the plant's one discontinuity, acts near rest)")
     b = n.get("stddob_fv_stability_boundary_scale")
     if b is not None:
         text += (f"; STD DOB is linearly stable only for Fv above {b:.3g} x the assumed "
