@@ -412,3 +412,28 @@ def test_the_warnings_of_a_run_are_in_its_result() -> None:
     assert any("ReferenceLimitWarning" in w and "joint1" in w for w in r.metadata["warnings"])
     assert "warnings" not in Scenario.from_dict({"robot": "two_link",
                                                  "duration": 0.01}).run().metadata
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["inspect", "two_link", "--samples", "1" + "0" * 30], "--samples: expected an integer "
+                                                          "below 2**64"),
+    (["sweep", "x.toml", "--workers", "9" * 5000], "invalid int value"),
+    (["sweep", "x.toml", "--workers", "18446744073709551616"], "--workers: expected an integer"),
+    (["simulate", "two_link", "--controller", "stddob:K=" + "[" * 3000], "nested deeper"),
+    (["simulate", "two_link", "--controller", "stddob", "--param", "K=" + "9" * 5000],
+     "--param K: an integer of 5000 digits"),
+])
+def test_cli_numbers_are_one_bounded_line(tmp_path, capsys, argv: list[str],
+                                          needle: str) -> None:
+    from tddob.cli import main
+
+    if argv[0] == "simulate":
+        argv = [*argv, "--out", str(tmp_path / "s"), "--duration", "0.01", "--no-plots"]
+    try:
+        rc = main(argv)
+    except SystemExit as e:  # argparse's own refusals
+        rc = e.code
+    err = capsys.readouterr().err
+    lines = err.strip().splitlines()
+    assert rc == 2 and len(lines) == 1 and len(lines[0]) < 400, err[:500]
+    assert needle in lines[0], lines[0]

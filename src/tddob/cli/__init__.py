@@ -34,7 +34,22 @@ __all__ = ["main", "build_parser", "emit_json", "HelpFormatter", "add_robot_argu
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> NoReturn:  # argparse's usage errors: also one line, exit 2
-        self.exit(2, f"tddob: error: {message}\n")
+        text = " ".join(message.split())
+        if len(text) > 300:  # "invalid int value: '999…'" of a 5000-digit number
+            text = text[:297] + "..."
+        self.exit(2, f"tddob: error: {text}\n")
+
+
+def check_widths(args: argparse.Namespace) -> None:
+    """Every integer option below 2**64 in magnitude (a 400-digit --samples would overflow
+    whatever C or numpy code it reaches), refused by its flag in one line."""
+    from tddob._input import MAX_INT_BITS, short
+
+    for dest, value in vars(args).items():
+        for v in value if isinstance(value, list) else [value]:
+            if isinstance(v, int) and not isinstance(v, bool) and v.bit_length() > MAX_INT_BITS:
+                raise TddobError(f"--{dest.replace('_', '-')}: expected an integer below "
+                                 f"2**{MAX_INT_BITS}, got {short(v)}")
 
 
 class HelpFormatter(argparse.HelpFormatter):
@@ -159,6 +174,7 @@ def _main(argv: Sequence[str] | None) -> int:
     caught: list[warnings.WarningMessage] = []
     try:
         with warnings.catch_warnings(record=True) as caught:
+            check_widths(args)
             code = int(args.func(args) or 0)
         for w in caught:  # a command that ends well shows its warnings (one line each)
             warnings.showwarning(w.message, w.category, w.filename, w.lineno)
