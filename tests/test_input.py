@@ -228,6 +228,7 @@ def _corrupt_member(path, name: str) -> None:
     ("meta-null", "metadata header.metadata: expected a table"),
     ("meta-number", "metadata header: expected a table"),
     ("meta-string", "metadata header.message: expected a string"),
+    ("meta-text", "metadata header.metadata: expected a table"),
 ])
 def test_archive_and_header_errors_name_the_file_and_member(tmp_path, damage: str,
                                                             needle: str) -> None:
@@ -257,6 +258,8 @@ def test_archive_and_header_errors_name_the_file_and_member(tmp_path, damage: st
             header["metadata"] = None
         elif damage == "meta-string":
             header["message"] = ["not", "text"]
+        elif damage == "meta-text":
+            header["metadata"] = "just text"
         text = json.dumps(header) if damage != "meta-number" else "5"
         with np.load(src) as z:
             arrays = {k: z[k] for k in z.files}
@@ -275,19 +278,20 @@ def test_result_load_never_blocks_on_a_fifo(tmp_path) -> None:
 
 
 # ------------------------------------------------------------------ sweeps and stores
-def test_a_huge_grid_is_refused_with_its_count_before_expansion(tmp_path) -> None:
-    import time
+def test_a_huge_grid_is_refused_with_its_count_before_expansion(tmp_path,
+                                                               monkeypatch) -> None:
+    from tddob.sweep import cases, load_sweep
 
-    from tddob.sweep import load_sweep
+    def never(*a, **k):
+        raise AssertionError("the grid was expanded")
 
+    monkeypatch.setattr(cases.itertools, "product", never)  # counted, not expanded
     p = tmp_path / "big.toml"
     axis = "[" + ", ".join(str(i) for i in range(1000)) + "]"
     p.write_text(f'[base]\nrobot = "two_link"\n[grid]\nT = {axis}\nKp = {axis}\nKd = {axis}\n')
-    t0 = time.perf_counter()
     with pytest.raises(ConfigError) as info:
         load_sweep(p)
-    assert time.perf_counter() - t0 < 5.0  # counted, not expanded (1e9 cases)
-    _one_line(info, "1000000000 cases", "100000-case limit")
+    _one_line(info, "1000000000 cases (1 case(s) x 1000 x 1000 x 1000)", "100000-case limit")
 
 
 def test_sweep_files_are_read_by_the_front_door(tmp_path) -> None:
