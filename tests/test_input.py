@@ -117,9 +117,13 @@ def test_from_dict_goes_through_the_schema(bad: dict, needle: str) -> None:
 
 
 def test_the_schema_declares_every_scenario_key() -> None:
-    from tddob.scenario import DEFAULTS, SCHEMA
+    from tddob.scenario import DEFAULTS, MHAT_SCALES, SCHEMA
 
     assert set(SCHEMA.fields) == set(DEFAULTS)
+    for scale in MHAT_SCALES:  # every named scaling mhat_of knows passes the schema
+        assert Scenario.from_dict({"robot": "two_link", "mhat_scale": scale}).mhat_scale == scale
+    for integrator in ("euler", "rk4"):
+        Scenario.from_dict({"robot": "two_link", "integrator": integrator})
 
 
 def test_deep_and_self_referential_dicts_are_one_line() -> None:

@@ -91,6 +91,8 @@ _BUILD_KEYS = {"Kp": "Kp", "Kd": "Kd", "T": "T", "tau_limit": "controller_tau_li
                "Mhat": "mhat", "nv": "", "robot": "", "name": "controller"}
 #: what a reference outside the joint limits does (the one policy: refuse it)
 CHECK_REFERENCE = ("error", "warn", "ignore")
+#: the named M̂ scalings (``mhat_scale``): the TDE-safe alpha, or its upper side only
+MHAT_SCALES = ("tde_safe", "tde_safe_upper")
 #: the loop strategies of :func:`tddob.simulate` (``loop=``)
 LOOPS = ("auto", "reference", "fused")
 #: the paper's scenario (Section V), as ``reference = "paper"`` / ``friction = "paper"``
@@ -283,6 +285,8 @@ def _move_time(name: str, value: Any) -> float:
 
 def _schema() -> inp.Table:
     """The one declared schema of a normalised scenario (see the module docstring)."""
+    from tddob.loop.config import INTEGRATORS
+
     num = inp.Num(finite=False)  # any number: its use decides (a per-joint check, ...)
     vec = inp.Vec(num)  # a number or one per joint
     nonneg = inp.Vec(inp.Num(0.0))
@@ -313,7 +317,7 @@ def _schema() -> inp.Table:
         "T": inp.Num(checker=val.sampling_time),
         "duration": inp.Num(checker=val.positive_scalar),
         "mhat": inp.AnyOf(inp.Str(nonempty=True), inp.Mat()),
-        "mhat_scale": inp.AnyOf(inp.Num(0.0, strict=True), inp.Str(("tde_safe",))),
+        "mhat_scale": inp.AnyOf(inp.Num(0.0, strict=True), inp.Str(MHAT_SCALES)),
         "friction": opt(inp.Table({"Fc": nonneg, "Fv": nonneg,
                                    "smooth_velocity": opt(inp.Num(0.0, strict=True))})),
         "payload": opt(inp.Table({"mass": inp.Num(0.0), "frame": opt(inp.Str()),
@@ -332,7 +336,7 @@ def _schema() -> inp.Table:
         "controller_tau_limit": opt(positive),
         "disturbance": opt(disturbance),
         "substeps": inp.AnyOf(inp.Int(1, val.MAX_STEPS), inp.Str(("auto",))),
-        "integrator": inp.Str(("euler", "rk4")),
+        "integrator": inp.Str(INTEGRATORS),
         "q_bound": inp.Num(0.0, strict=True, finite=False),
         "v_bound": inp.Num(0.0, strict=True, finite=False),
         "log_every": inp.Int(1, val.MAX_STEPS),
@@ -499,7 +503,7 @@ def mhat_of(robot: Any, mhat: Any, scale: Any, *, cache: bool = False) -> np.nda
         return _mhats[key]
     M = inertia.extract(mhat, robot) if isinstance(mhat, str) else \
         inertia.user_matrix(mhat, robot.nv)
-    if scale in ("tde_safe", "tde_safe_upper"):
+    if scale in MHAT_SCALES:
         try:
             alpha = inertia.tde_safe(robot, M, side="both" if scale == "tde_safe" else "upper")
         except ConfigError as e:  # inertia's words (margin, side=) are not this key's
