@@ -97,7 +97,9 @@ def test_loop_argument_and_T_given_once(two_link: Robot) -> None:
     c = build("pd", nv=2, Mhat=MHAT, T=T, Kp=100.0, Kd=20.0)
     plant = Plant(two_link)
     res = simulate(plant, c, Step(QF), duration=0.01, q0=Q0)  # T from the controller
-    assert res.metadata["T"] == T and res.metadata["loop"] == "fused" and len(res) == 11
+    # auto: the compiled kernel where it is built, else the fused Python loop
+    assert res.metadata["T"] == T and res.metadata["loop"] in ("kernel", "fused")
+    assert len(res) == 11
     with pytest.raises(ConfigError, match="loop"):
         simulate(plant, c, Step(QF), duration=0.01, loop="fast")
     with pytest.raises(ConfigError, match="spec.T"):

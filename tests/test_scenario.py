@@ -154,7 +154,8 @@ def test_the_loop_strategy_is_a_scenario_field_and_a_cli_flag(tmp_path) -> None:
     assert {lp: r.metadata["loop"] for lp, r in runs.items()} == {
         "fused": "fused", "reference": "reference"}
     np.testing.assert_allclose(runs["fused"].q, runs["reference"].q, rtol=0, atol=1e-12)
-    assert Scenario(**base).loop == "auto" and Scenario(**base).run().metadata["loop"] == "fused"
+    assert Scenario(**base).loop == "auto"
+    assert Scenario(**base).run().metadata["loop"] in ("kernel", "fused")
     with pytest.raises(ConfigError, match="loop: expected one of auto, reference, fused"):
         Scenario("two_link", loop="fast")
     assert main(["simulate", "two_link", "--controller", "pd", "--duration", "0.1",

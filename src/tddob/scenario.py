@@ -94,7 +94,7 @@ CHECK_REFERENCE = ("error", "warn", "ignore")
 #: the named M̂ scalings (``mhat_scale``): the TDE-safe alpha, or its upper side only
 MHAT_SCALES = ("tde_safe", "tde_safe_upper")
 #: the loop strategies of :func:`tddob.simulate` (``loop=``)
-LOOPS = ("auto", "reference", "fused")
+LOOPS = ("auto", "reference", "fused", "kernel")
 #: the paper's scenario (Section V), as ``reference = "paper"`` / ``friction = "paper"``
 PAPER_REFERENCE = {"kind": "step", "q_start": [0.7854, -0.7854], "q_goal": [1.355, 0.7854],
                    "t0": 0.0}
@@ -625,7 +625,7 @@ class Scenario:
         seed: the sensors' seed. q_bound, v_bound: the divergence bounds.
         check_reference: ``"error"`` | ``"warn"`` | ``"ignore"`` (out-of-limit references).
         loop: the strategy of :func:`tddob.simulate`: ``"auto"`` | ``"reference"`` |
-            ``"fused"`` (the Result's ``metadata["loop"]`` says which ran).
+            ``"fused"`` | ``"kernel"`` (the Result's ``metadata["loop"]`` says which ran).
         metrics: ``{t_start, ss_window}`` of :func:`tddob.metrics.joint_metrics`.
     """
 

@@ -122,9 +122,12 @@ def add_scenario_arguments(p: Any, *, robot_optional: bool = False) -> list[str]
     g.add_argument("--integrator", choices=("euler", "rk4"), default=D["integrator"],
                    help="the plant's integrator over each substep (semi-implicit Euler or "
                         "classical RK4)")
-    g.add_argument("--loop", choices=("auto", "reference", "fused"), default=D["loop"],
-                   help="the loop strategy: fused (a controller's LinearLaw), reference (the "
-                        "readable protocol loop, the oracle) or auto (fused when it can)")
+    g.add_argument("--loop", choices=("auto", "reference", "fused", "kernel"),
+                   default=D["loop"],
+                   help="the loop strategy: kernel (compiled, a controller's LinearLaw), "
+                        "fused (the Python loop of a LinearLaw), reference (the readable "
+                        "protocol loop, the oracle) or auto (the kernel, else fused, else "
+                        "reference)")
     g.add_argument("--log-every", type=int, default=D["log_every"],
                    help="log every n-th sampling instant (the run itself is unchanged)")
     g.add_argument("--seed", type=int, default=D["seed"],

@@ -24,7 +24,7 @@ __all__ = ["LoopConfig", "configure", "INTEGRATORS", "CHECK_REFERENCE", "LOOPS",
 INTEGRATORS = ("euler", "rk4")
 CHECK_REFERENCE = ("warn", "error", "ignore")
 #: the single-arm strategies (the batched one is :func:`tddob.simulate_batch`)
-LOOPS = ("auto", "reference", "fused")
+LOOPS = ("auto", "reference", "fused", "kernel")
 
 
 @dataclass(frozen=True)

@@ -22,6 +22,7 @@ from tddob.loop.config import (
 )
 from tddob.loop.contract import Arm, clock, finish, one_blas_thread
 from tddob.loop.fused import law_of, run_fused
+from tddob.loop.kernel import run_kernel, unsupported
 from tddob.loop.reference import run_reference
 from tddob.plant import Plant
 from tddob.references import Reference, new_sample
@@ -62,9 +63,12 @@ def simulate(plant: Plant, controller: Any, reference: Reference, *, T: float | 
         check_reference: ``"error"`` (the default, the one policy of every surface: the
             CLI, sweeps, :class:`~tddob.scenario.Scenario`), ``"warn"`` or ``"ignore"``: what
             a reference outside the joint limits does (see :meth:`Reference.check`).
-        loop: ``"auto"`` (fused when the controller has a one-arm LinearLaw, else
-            reference), ``"reference"`` (the protocol loop) or ``"fused"`` (refused for a
-            controller without a law). Recorded in ``metadata["loop"]``.
+        loop: ``"auto"`` (the compiled kernel when the controller has a one-arm
+            LinearLaw and the kernel can run it, else fused when it has a law, else
+            reference), ``"reference"`` (the protocol loop), ``"fused"`` (the Python loop
+            of a law; refused for a controller without one) or ``"kernel"`` (refused with
+            the reason where it cannot run). Recorded in ``metadata["loop"]``; why
+            ``"auto"`` did not take the kernel in ``metadata["loop_reason"]``.
 
     Returns:
         A :class:`~tddob.result.Result` (``success=False`` with a message on divergence).
@@ -115,7 +119,11 @@ def _simulate(plant: Plant, controller: Any, reference: Reference, *, T: float |
         raise ConfigError(f"loop: 'fused' needs a controller with a one-arm LinearLaw "
                           f"(controller.law), got {type(controller).__name__}; use "
                           "'reference' or 'auto'")
-    strategy = "fused" if law is not None and loop != "reference" else "reference"
+    why = unsupported(plant, law) if loop in ("auto", "kernel") else ""
+    if loop == "kernel" and why:
+        raise ConfigError(f"loop: 'kernel' cannot run this simulation: {why}; use 'auto'")
+    strategy = ("reference" if law is None or loop == "reference" else
+                "kernel" if loop in ("auto", "kernel") and not why else "fused")
     reference.check(robot, t_end=cfg.n * cfg.T, on_violation=check_reference)
     ref0 = new_sample(nv)
     reference.sample(0.0, ref0)
@@ -127,7 +135,10 @@ def _simulate(plant: Plant, controller: Any, reference: Reference, *, T: float |
     rng = np.random.default_rng(seed)
     with one_blas_thread():
         wall = clock()
-        if strategy == "fused":
+        if strategy == "kernel":
+            logbook, out = run_kernel(arm, plant, controller, law, reference, cfg, theta0,
+                                      v_init, G, rng, robot.name)
+        elif strategy == "fused":
             assert law is not None
             logbook, out = run_fused(arm, plant, controller, law, reference, cfg, theta0,
                                      v_init, G, rng, robot.name)
@@ -138,6 +149,8 @@ def _simulate(plant: Plant, controller: Any, reference: Reference, *, T: float |
         run = {**cfg.metadata(), "step": step, "seed": seed, "q0": theta0.tolist(),
                "v0": v_init.tolist()}
         instants = cfg.n + 1 if out["diverged_at"] is None else out["steps_done"]
+        if why and loop == "auto":
+            run["loop_reason"] = f"kernel skipped: {why}"
         return finish(logbook.arrays(logbook.rows), logbook.rows, robot, plant, controller,
                       reference, acc_mode, out["diverged_at"], out["message"], wall,
                       out["steps_done"], out["saturated"], run, path=strategy,

@@ -1,0 +1,402 @@
+// The compiled closed loop: the contract of tddob.loop.contract for a controller given by
+// its LinearLaw's matrices, one function per step of the contract. Python evaluates the
+// reference, the disturbance and the sensor noise per chunk and passes them as arrays; the
+// run's state (theta, v, the law's x, the delayed torque, the differencer's memory and the
+// counters) lives in numpy arrays that Python owns: nothing is kept here between calls
+// except the Pinocchio model and its scratch Data.
+#include <nanobind/eigen/dense.h>
+#include <nanobind/nanobind.h>
+#include <nanobind/stl/string.h>
+
+#include <pinocchio/algorithm/aba.hpp>
+#include <pinocchio/algorithm/crba.hpp>
+#include <pinocchio/algorithm/joint-configuration.hpp>
+#include <pinocchio/algorithm/rnea.hpp>
+#include <pinocchio/multibody/data.hpp>
+#include <pinocchio/multibody/model.hpp>
+#include <pinocchio/serialization/model.hpp>
+
+#include <cmath>
+#include <cstdint>
+#include <string>
+
+namespace nb = nanobind;
+
+using Vec = Eigen::VectorXd;
+using MatR = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+using RefV = Eigen::Ref<Vec>;
+using CRefV = Eigen::Ref<const Vec>;
+using RefM = Eigen::Ref<MatR>;
+using CRefM = Eigen::Ref<const MatR>;
+using Counters = Eigen::Ref<Eigen::Matrix<int64_t, Eigen::Dynamic, 1>>;
+
+// One arm's rigid-body dynamics: the Robot's own Pinocchio model (deserialised) and scratch.
+struct Dynamics {
+  pinocchio::Model model;
+  pinocchio::Data data;
+  Vec q_neutral, q, u;
+  bool vector_space;
+
+  explicit Dynamics(const std::string &serialised) {
+    model.loadFromString(serialised);
+    data = pinocchio::Data(model);
+    q_neutral = pinocchio::neutral(model);
+    q = q_neutral;
+    u = Vec::Zero(model.nv);
+    vector_space = model.nq == model.nv;
+  }
+
+  // Pinocchio's q for joint coordinates theta (theta itself when nq == nv)
+  const Vec &config(const CRefV &theta) {
+    if (vector_space) {
+      q = theta;
+    } else {
+      pinocchio::integrate(model, q_neutral, theta, q);
+    }
+    return q;
+  }
+
+  // ABA(q(theta), v, tau)
+  Vec aba(const CRefV &theta, const CRefV &v, const CRefV &tau) {
+    return pinocchio::aba(model, data, config(theta), v, tau);
+  }
+
+  // M(q(theta)), both triangles
+  MatR mass(const CRefV &theta) {
+    pinocchio::crba(model, data, config(theta));
+    data.M.triangularView<Eigen::StrictlyLower>() =
+        data.M.transpose().triangularView<Eigen::StrictlyLower>();
+    return data.M;
+  }
+
+  // h(q(theta), v)
+  Vec bias(const CRefV &theta, const CRefV &v) {
+    return pinocchio::nonLinearEffects(model, data, config(theta), v);
+  }
+};
+
+// Everything a run is, set once from Python (empty vectors mean "none").
+struct Config {
+  // the loop
+  double T = 0, h = 0, q_bound = 0, v_bound = 0;
+  int64_t n = 0, substeps = 1, log_every = 1;
+  bool rk4 = false;
+  // the law: y = C x + D u, x+ = A x + B u + E tau; d_hat += F[nv:] tau
+  MatR A, B, E, C, D, F, G;  // G: the ideal loop's gain (0 x 0: none)
+  Vec law_limit;             // the controller's own |tau_cmd| bound
+  int acceleration = 0;      // 0: none, 1: the accelerometer, 2: the ideal loop
+  bool has_dhat = false, post_output = false;
+  // the plant
+  bool friction = false, stribeck = false, disturbance = false;
+  double smooth = 0;  // tanh(v / smooth) for sgn(v) when > 0
+  Vec Fc, Fv, Fs, vs, tau_limit;
+  // the sensors
+  bool sensors = false, difference = false, noisy_pos = false, noisy_vel = false,
+       noisy_acc = false;
+  Vec resolution;
+};
+
+// The state of one arm between chunks (views of numpy arrays that Python owns).
+struct State {
+  RefV theta, v, x, tau_prev, q_prev;
+  Counters counters;  // [next instant k, logged rows, ideal-loop saturations, stopped,
+                     //  the first saturated instant]
+};
+
+// Scratch of one chunk call.
+struct Work {
+  Vec f, d, mq, mv, ma, u, y, tau_cmd, tau_app, a, dhat, x_next;
+  Vec th2, v2, a1, a2, a3, a4, v1, v3, v4, fs, ds;
+  Work(int n, int nx, int ny) {
+    for (Vec *w : {&f, &d, &mq, &mv, &ma, &tau_cmd, &tau_app, &a, &th2, &v2, &a1, &a2, &a3,
+                   &a4, &v1, &v3, &v4, &fs, &ds})
+      *w = Vec::Zero(n);
+    u = Vec::Zero(6 * n);
+    y = Vec::Zero(ny);
+    dhat = Vec::Zero(ny > n ? ny - n : 0);
+    x_next = Vec::Zero(nx);
+  }
+};
+
+// ------------------------------------------------------------------ the plant's forces
+// f(v) = c(v) s(v) + Fv v; s = sgn or tanh(v / smooth); c = Fc or the Stribeck level
+void friction(const Config &c, const Vec &v, Vec &f) {
+  if (!c.friction) {
+    f.setZero();
+    return;
+  }
+  for (Eigen::Index i = 0; i < v.size(); ++i) {
+    double s = c.smooth > 0 ? std::tanh(v[i] * (1.0 / c.smooth))
+                            : static_cast<double>((v[i] > 0) - (v[i] < 0));
+    double level = c.Fc[i];
+    if (c.stribeck) {
+      double r = v[i] / c.vs[i];
+      level = c.Fc[i] + (c.Fs[i] - c.Fc[i]) * std::exp(-(r * r));
+    }
+    f[i] = s * level + v[i] * c.Fv[i];
+  }
+}
+
+// the disturbance at one of the instant's evaluation times (zero without one)
+void disturbance(const Config &c, const CRefM &dist, Eigen::Index row, Vec &d) {
+  if (c.disturbance) {
+    d = dist.row(row).transpose();
+  } else {
+    d.setZero();
+  }
+}
+
+// ABA(q, v, tau - f + d)
+Vec accel(Dynamics &dyn, const Vec &theta, const Vec &v, const Vec &tau, const Vec &f,
+          const Vec &d) {
+  dyn.u = tau - f + d;
+  return dyn.aba(theta, v, dyn.u);
+}
+
+// -------------------------------------------------------------------- 1. divergence
+bool diverged(const Config &c, const Vec &theta, const Vec &v) {
+  if (!theta.allFinite() || !v.allFinite()) return true;
+  return theta.cwiseAbs().maxCoeff() > c.q_bound || v.cwiseAbs().maxCoeff() > c.v_bound;
+}
+
+// ------------------------------------------------------------------- 2. measurements
+// the encoders / tachometers: noise, quantisation, differencing (as SensorState.read)
+void measure(const Config &c, State &s, bool first, const CRefV &noise, Work &w) {
+  const Eigen::Index n = s.theta.size();
+  if (!c.sensors) {
+    w.mq = s.theta;
+    w.mv = s.v;
+    return;
+  }
+  Eigen::Index off = 0;
+  w.mq = s.theta;
+  if (c.noisy_pos) {
+    w.mq += noise.segment(off, n);
+    off += n;
+  }
+  if (c.resolution.size()) {
+    for (Eigen::Index i = 0; i < n; ++i)
+      w.mq[i] = std::nearbyint(w.mq[i] / c.resolution[i]) * c.resolution[i];
+  }
+  if (c.difference) {
+    if (first) s.q_prev = (s.v * (-c.T)) + w.mq;
+    w.mv = (w.mq - s.q_prev) * (1.0 / c.T);
+    s.q_prev = w.mq;
+    if (c.noisy_vel) w.mv += noise.segment(off, n);
+  } else if (c.noisy_vel) {
+    w.mv = s.v + noise.segment(off, n);
+  } else {
+    w.mv = s.v;
+  }
+}
+
+// the accelerometer: a_k^- = ABA(q, v, tau_{k-1} - f + d) plus its noise
+void accelerometer(const Config &c, Dynamics &dyn, State &s, const CRefV &noise,
+                   Work &w) {
+  w.ma = accel(dyn, s.theta, s.v, s.tau_prev, w.f, w.d);
+  if (c.sensors && c.noisy_acc) {
+    const Eigen::Index n = s.theta.size();
+    const Eigen::Index off = n * (int(c.noisy_pos) + int(c.noisy_vel));
+    w.ma += noise.segment(off, n);
+  }
+}
+
+// ------------------------------------------------------------------------ 3. control
+// y = C x + D u with u = [q_d v_d a_d q v a]; tau_cmd = y[:nv], clipped by the law's limit
+void control(const Config &c, State &s, const CRefV &ref, Work &w) {
+  const Eigen::Index n = s.theta.size();
+  w.u.head(3 * n) = ref;
+  w.u.segment(3 * n, n) = w.mq;
+  w.u.segment(4 * n, n) = w.mv;
+  if (c.acceleration == 1) {
+    w.u.segment(5 * n, n) = w.ma;
+  } else {
+    w.u.segment(5 * n, n).setZero();
+  }
+  w.y.noalias() = c.D * w.u;
+  if (c.C.cols()) w.y.noalias() += c.C * s.x;
+  w.tau_cmd = w.y.head(n);
+  if (c.law_limit.size()) w.tau_cmd = w.tau_cmd.cwiseMin(c.law_limit).cwiseMax(-c.law_limit);
+}
+
+// the ideal loop: (M + G) a = tau0 - h - f + d, tau = tau0 - G a (the plant's M, h)
+void ideal_loop(const Config &c, Dynamics &dyn, State &s, Work &w) {
+  MatR MG = dyn.mass(s.theta) + c.G;
+  Vec rhs = w.tau_cmd - dyn.bias(s.theta, s.v) - w.f + w.d;
+  Vec a = MG.partialPivLu().solve(rhs);
+  w.tau_cmd -= c.G * a;
+}
+
+// ---------------------------------------------------------------------- 4. saturation
+// tau_applied = clip(tau_cmd); returns whether the clip changed it
+bool saturate(const Config &c, Work &w) {
+  if (!c.tau_limit.size()) {
+    w.tau_app = w.tau_cmd;
+    return false;
+  }
+  w.tau_app = w.tau_cmd.cwiseMin(c.tau_limit).cwiseMax(-c.tau_limit);
+  return (w.tau_app.array() != w.tau_cmd.array()).any();
+}
+
+// the law's commit: d_hat (with F tau) and x+ = A x + B u + E tau_applied
+void commit(const Config &c, State &s, Work &w) {
+  const Eigen::Index n = s.theta.size();
+  if (c.has_dhat) {
+    w.dhat = w.y.tail(w.y.size() - n);
+    if (c.post_output) w.dhat.noalias() += c.F.bottomRows(c.F.rows() - n) * w.tau_app;
+  }
+  if (c.A.rows()) {
+    w.x_next.noalias() = c.A * s.x;
+    w.x_next.noalias() += c.B * w.u;
+    w.x_next.noalias() += c.E * w.tau_app;
+    s.x = w.x_next;
+  }
+}
+
+// ----------------------------------------------------------------------------- log
+void log_row(const Config &c, State &s, double t, const CRefV &ref, const Work &w,
+             int64_t row, RefM &block, RefV &times, RefM &dhat) {
+  const Eigen::Index n = s.theta.size();
+  times[row] = t;
+  auto r = block.row(row);
+  r.segment(0, n) = s.theta.transpose();
+  r.segment(n, n) = s.v.transpose();
+  r.segment(2 * n, n) = w.a.transpose();
+  r.segment(3 * n, n) = w.tau_cmd.transpose();
+  r.segment(4 * n, n) = w.tau_app.transpose();
+  r.segment(5 * n, 3 * n) = ref.transpose();
+  r.segment(8 * n, n) = w.f.transpose();
+  r.segment(9 * n, n) = w.d.transpose();
+  if (c.has_dhat) dhat.row(row) = w.dhat.transpose();
+}
+
+// ------------------------------------------------------------ 5. the plant over a period
+// one classic RK4 step of (theta' = v, v' = a), torque held; the stage disturbances are
+// rows j0 (t), j0 + 1 (t + h/2) and j0 + 2 (t + h) of the instant's evaluation times
+void rk4_step(const Config &c, Dynamics &dyn, State &s, const Vec &a1, const Vec &tau,
+              const CRefM &dist, Eigen::Index j0, Work &w) {
+  const double h = c.h, half = 0.5 * h;
+  w.v1 = s.v;
+  w.a1 = a1;
+  w.v2 = w.v1 + half * w.a1;
+  w.th2 = s.theta + half * w.v1;
+  friction(c, w.v2, w.fs);
+  disturbance(c, dist, j0 + 1, w.ds);
+  w.a2 = accel(dyn, w.th2, w.v2, tau, w.fs, w.ds);
+  w.v3 = w.v1 + half * w.a2;
+  w.th2 = s.theta + half * w.v2;
+  friction(c, w.v3, w.fs);
+  w.a3 = accel(dyn, w.th2, w.v3, tau, w.fs, w.ds);
+  w.v4 = w.v1 + h * w.a3;
+  w.th2 = s.theta + h * w.v3;
+  friction(c, w.v4, w.fs);
+  disturbance(c, dist, j0 + 2, w.ds);
+  w.a4 = accel(dyn, w.th2, w.v4, tau, w.fs, w.ds);
+  const double k = h / 6.0;
+  s.theta += k * (w.v1 + 2.0 * w.v2 + 2.0 * w.v3 + w.v4);
+  s.v += k * (w.a1 + 2.0 * w.a2 + 2.0 * w.a3 + w.a4);
+}
+
+// hold tau over [t, t + T): substeps Euler or RK4 steps; a is the acceleration at t
+void advance(const Config &c, Dynamics &dyn, State &s, const CRefM &dist,
+             Eigen::Index d0, Work &w) {
+  const Eigen::Index per = c.rk4 ? 3 : 1;  // evaluation times per sub-step
+  Vec a = w.a;
+  for (int64_t j = 0; j < c.substeps; ++j) {
+    const Eigen::Index dj = d0 + j * per;
+    if (j > 0) {
+      friction(c, s.v, w.fs);
+      disturbance(c, dist, dj, w.ds);
+      a = accel(dyn, s.theta, s.v, w.tau_app, w.fs, w.ds);
+    }
+    if (c.rk4) {
+      rk4_step(c, dyn, s, a, w.tau_app, dist, dj, w);
+    } else {
+      s.v += c.h * a;
+      s.theta += c.h * s.v;
+    }
+  }
+}
+
+// --------------------------------------------------------------------- one chunk
+// Instants k0 .. k0 + r - 1 (k0 = counters[0]); ref (r, 3nv), dist (r * per * substeps, nv)
+// or empty, noise (r, m). Stops early at divergence (counters[3] = 1) or after instant n
+// (counters[3] = 2). Logs into block (rows, 10 nv), times (rows,), dhat (rows, nv).
+void run_chunk(Dynamics &dyn, const Config &c, RefV theta, RefV v, RefV x, RefV tau_prev,
+               RefV q_prev, Counters counters, const CRefM &ref, const CRefM &dist,
+               const CRefM &noise, RefM block, RefV times, RefM dhat) {
+  State s{theta, v, x, tau_prev, q_prev, counters};
+  const int n = static_cast<int>(theta.size());
+  Work w(n, static_cast<int>(x.size()), static_cast<int>(c.D.rows()));
+  const Eigen::Index per = (c.rk4 ? 3 : 1) * c.substeps;
+  const Vec no_noise;
+  for (Eigen::Index i = 0; i < ref.rows(); ++i) {
+    const int64_t k = s.counters[0];
+    const double t = static_cast<double>(k) * c.T;
+    if (diverged(c, s.theta, s.v)) {  // 1.
+      s.counters[3] = 1;
+      return;
+    }
+    const auto ref_i = ref.row(i).transpose();
+    const CRefV noise_i = noise.cols() ? CRefV(noise.row(i).transpose()) : CRefV(no_noise);
+    measure(c, s, k == 0, noise_i, w);  // 2.
+    friction(c, s.v, w.f);
+    disturbance(c, dist, i * per, w.d);
+    if (c.acceleration == 1) accelerometer(c, dyn, s, noise_i, w);
+    control(c, s, ref_i, w);  // 3.
+    if (c.acceleration == 2) ideal_loop(c, dyn, s, w);
+    if (saturate(c, w) && c.acceleration == 2) {  // 4.
+      if (s.counters[2] == 0) s.counters[4] = k;
+      s.counters[2] += 1;
+    }
+    commit(c, s, w);
+    w.a = accel(dyn, s.theta, s.v, w.tau_app, w.f, w.d);
+    if (k % c.log_every == 0) {
+      log_row(c, s, t, ref_i, w, s.counters[1], block, times, dhat);
+      s.counters[1] += 1;
+    }
+    s.counters[0] = k + 1;
+    if (k == c.n) {
+      s.counters[3] = 2;
+      return;
+    }
+    s.tau_prev = w.tau_app;  // 5.
+    advance(c, dyn, s, dist, i * per, w);
+  }
+}
+
+NB_MODULE(_ext, m) {
+  m.doc() = "tddob's compiled closed loop (see tddob.loop.kernel)";
+  m.attr("pinocchio_version") = PINOCCHIO_VERSION;
+  nb::class_<Dynamics>(m, "Dynamics")
+      .def(nb::init<const std::string &>(), nb::arg("serialised"))
+      .def_prop_ro("nq", [](const Dynamics &d) { return d.model.nq; })
+      .def_prop_ro("nv", [](const Dynamics &d) { return d.model.nv; })
+      .def("aba", &Dynamics::aba, nb::arg("theta"), nb::arg("v"), nb::arg("tau"))
+      .def("mass", &Dynamics::mass, nb::arg("theta"))
+      .def("bias", &Dynamics::bias, nb::arg("theta"), nb::arg("v"));
+  nb::class_<Config>(m, "Config")
+      .def(nb::init<>())
+      .def_rw("T", &Config::T).def_rw("h", &Config::h)
+      .def_rw("q_bound", &Config::q_bound).def_rw("v_bound", &Config::v_bound)
+      .def_rw("n", &Config::n).def_rw("substeps", &Config::substeps)
+      .def_rw("log_every", &Config::log_every).def_rw("rk4", &Config::rk4)
+      .def_rw("A", &Config::A).def_rw("B", &Config::B).def_rw("E", &Config::E)
+      .def_rw("C", &Config::C).def_rw("D", &Config::D).def_rw("F", &Config::F)
+      .def_rw("G", &Config::G).def_rw("law_limit", &Config::law_limit)
+      .def_rw("acceleration", &Config::acceleration).def_rw("has_dhat", &Config::has_dhat)
+      .def_rw("post_output", &Config::post_output).def_rw("friction", &Config::friction)
+      .def_rw("stribeck", &Config::stribeck).def_rw("disturbance", &Config::disturbance)
+      .def_rw("smooth", &Config::smooth).def_rw("Fc", &Config::Fc).def_rw("Fv", &Config::Fv)
+      .def_rw("Fs", &Config::Fs).def_rw("vs", &Config::vs)
+      .def_rw("tau_limit", &Config::tau_limit).def_rw("sensors", &Config::sensors)
+      .def_rw("difference", &Config::difference).def_rw("noisy_pos", &Config::noisy_pos)
+      .def_rw("noisy_vel", &Config::noisy_vel).def_rw("noisy_acc", &Config::noisy_acc)
+      .def_rw("resolution", &Config::resolution);
+  m.def("run_chunk", &run_chunk, nb::arg("dynamics"), nb::arg("config"), nb::arg("theta"),
+        nb::arg("v"), nb::arg("x"), nb::arg("tau_prev"), nb::arg("q_prev"),
+        nb::arg("counters"), nb::arg("ref"), nb::arg("dist"), nb::arg("noise"),
+        nb::arg("block"), nb::arg("times"), nb::arg("dhat"),
+        nb::call_guard<nb::gil_scoped_release>(),
+        "Run up to ref.shape[0] instants of one arm in place (see kernel.cpp).");
+}

@@ -1,0 +1,178 @@
+"""The kernel strategy: one arm's loop in compiled code (:mod:`tddob._kernel`).
+
+The contract of :mod:`tddob.loop.contract` for a controller with a one-arm
+:class:`~tddob.controllers.linear.LinearLaw`, run by ``kernel.cpp`` (one C++ function per
+step of the contract) on the Robot's own Pinocchio model, passed serialised (every change
+the toolkit made to it comes along). Python evaluates per chunk of ``CHUNK`` instants what
+is not the loop's own: the reference, the disturbance at every evaluation time of the
+chunk (each instant, each sub-step, each RK4 stage) and the sensor noise, drawn from the
+run's Generator exactly as :class:`~tddob.plant.SensorState` draws it (the same numbers
+for the same seed); the kernel releases the GIL while it runs a chunk.
+
+Where the kernel cannot run (not built, built against another libpinocchio, or a plant
+effect it does not model) :func:`unsupported` says why: ``loop="kernel"`` refuses with that
+line and ``loop="auto"`` takes the Python fused loop, saying so in
+``metadata["loop_reason"]`` (and once in the log when the kernel is not built).
+"""
+
+from __future__ import annotations
+
+import logging
+from typing import Any
+
+import numpy as np
+
+from tddob.loop.config import LoopConfig
+from tddob.loop.contract import Arm, Log, divergence, progress_bar, warn_ideal_saturation
+
+__all__ = ["run_kernel", "unsupported", "dynamics", "CHUNK"]
+
+log = logging.getLogger("tddob.loop")
+
+#: instants per kernel call (the sensors' draw chunk: the same Generator calls as Python)
+CHUNK = 256
+_ACCELERATION = {None: 0, "sensor": 1, "ideal": 2}
+#: the Plant attributes the kernel models (a plant with others runs on the Python loops)
+_KNOWN_PLANT = frozenset({"robot", "friction", "_friction_kernel", "tau_limit",
+                          "tau_limit_source", "disturbances", "_disturbance_kernel",
+                          "sensors", "interface", "tau_rate_limit"})
+_SAID: list[str] = []
+
+
+def _ext() -> tuple[Any, str]:
+    from tddob._kernel import load
+
+    return load()
+
+
+def unsupported(plant: Any, law: Any) -> str:
+    """'' when the kernel can run this plant and law, else the one-line reason."""
+    ext, why = _ext()
+    if ext is None:
+        if not _SAID:
+            _SAID.append(why)
+            log.warning("tddob: %s; running the Python loops", why)
+        return why
+    if law is None:
+        return "the controller has no one-arm LinearLaw (controller.law)"
+    iface = getattr(plant, "interface", None)
+    if iface is not None and iface.active:  # the drive's rules (plant.Interface)
+        return ("the kernel does not model the plant's interface (torque-rate limit, "
+                "drive gravity, jitter, missed cycles)")
+    extra = sorted(k for k in vars(plant) if k not in _KNOWN_PLANT)
+    if extra:
+        return f"the kernel does not model the plant's {', '.join(extra)}"
+    return ""
+
+
+def dynamics(robot: Any) -> Any:
+    """The kernel's Dynamics of ``robot``'s own Pinocchio model (serialised, not re-parsed)."""
+    ext, why = _ext()
+    if ext is None:
+        raise RuntimeError(why)
+    return ext.Dynamics(robot.model.saveToString())
+
+
+def _config(ext: Any, arm: Arm, law: Any, cfg: LoopConfig, G: Any, sensors: Any) -> Any:
+    c = ext.Config()
+    c.T, c.h, c.q_bound, c.v_bound = cfg.T, cfg.h, cfg.q_bound, cfg.v_bound
+    c.n, c.substeps, c.log_every, c.rk4 = cfg.n, cfg.substeps, cfg.log_every, (
+        cfg.integrator == "rk4")
+    n = law.nv
+    empty = np.zeros(0)
+    for k in "ABECDF":
+        setattr(c, k, np.ascontiguousarray(getattr(law, k), dtype=float))
+    c.G = np.zeros((0, 0)) if G is None else np.asarray(G, dtype=float)
+    c.law_limit = empty if law.tau_limit is None else np.asarray(law.tau_limit, dtype=float)
+    c.acceleration = _ACCELERATION[law.acceleration]
+    c.has_dhat, c.post_output = law.has_estimate, law.post_output
+    fk = arm.fric
+    c.friction = fk is not None
+    if fk is not None:
+        c.Fc, c.Fv = fk.Fc, fk.Fv
+        c.smooth = 0.0 if fk.smooth is None else float(fk.smooth)
+        c.stribeck = fk.Fs is not None
+        if fk.Fs is not None:
+            c.Fs, c.vs = fk.Fs, fk.vs
+    c.disturbance = arm.dist is not None
+    c.tau_limit = empty if arm.lim is None else np.asarray(arm.lim, dtype=float)
+    c.sensors = sensors is not None
+    if sensors is not None:
+        c.difference = sensors.diff
+        c.noisy_pos, c.noisy_vel, c.noisy_acc = (sensors.noisy_pos, sensors.noisy_vel,
+                                                 sensors.noisy_acc)
+        c.resolution = empty if sensors.res is None else sensors.res
+    assert c.D.shape[1] == 6 * n
+    return c
+
+
+def _eval_times(ts: np.ndarray, cfg: LoopConfig) -> np.ndarray:
+    """Every time the disturbance is evaluated at in the instants ts, in the kernel's
+    order: per instant, per sub-step j: t_j (Euler) or t_j, t_j + h/2, t_j + h (RK4),
+    with t_j = t + j h as :meth:`Arm.advance` computes it."""
+    h = cfg.h
+    tj = ts[:, None] + np.arange(cfg.substeps) * h
+    if cfg.integrator != "rk4":
+        return tj.ravel()
+    return np.stack((tj, tj + 0.5 * h, tj + h), axis=-1).ravel()
+
+
+def run_kernel(arm: Arm, plant: Any, controller: Any, law: Any, reference: Any,
+               cfg: LoopConfig, theta0: np.ndarray, v_init: np.ndarray, G: Any,
+               rng: np.random.Generator, robot_name: str,
+               dyn: Any = None) -> tuple[Log, dict[str, Any]]:
+    """Run the loop in the kernel; returns the log and the outcome (as
+    :func:`~tddob.loop.reference.run_reference`). The controller is only reset."""
+    ext, why = _ext()
+    if ext is None:
+        raise RuntimeError(why)
+    n = arm.nv
+    controller.reset(theta0.copy(), v_init.copy())
+    sensors = plant.start_sensors(cfg.T, rng, law.acceleration == "sensor")
+    c = _config(ext, arm, law, cfg, G, sensors)
+    dyn = dynamics(plant.robot) if dyn is None else dyn
+    theta, v = theta0.astype(float).copy(), v_init.astype(float).copy()
+    x = np.ascontiguousarray(law.initial_state(theta0, v_init), dtype=float)
+    tau_prev, q_prev = np.zeros(n), np.zeros(n)
+    counters = np.zeros(5, dtype=np.int64)
+    logbook = Log(cfg.n_rows, n, d_hat=law.has_estimate)
+    logbook.seen[()] = law.has_estimate
+    block = logbook.block.reshape(cfg.n_rows, -1)
+    dhat = logbook.d_hat if logbook.d_hat is not None else np.zeros((1, n))  # (unused)
+    std = np.zeros(0) if sensors is None else sensors._std
+    noise = np.zeros((CHUNK, std.size))
+    no_dist = np.zeros((0, n))
+    bar = progress_bar(cfg, f"simulate {robot_name}")
+    while counters[3] == 0:
+        k0 = int(counters[0])
+        r = min(CHUNK, cfg.n + 1 - k0)
+        ts = np.arange(k0, k0 + r) * cfg.T
+        qd, vd, ad = reference.evaluate(ts)
+        ref = np.concatenate((qd, vd, ad), axis=1)
+        dist = no_dist
+        if arm.dist is not None:
+            times = _eval_times(ts, cfg)
+            dist = np.empty((times.size, n))
+            for i, t in enumerate(times.tolist()):
+                arm.dist(t, dist[i])
+        if std.size:  # as SensorState._next_instant: a full chunk of rows per draw
+            rng.standard_normal(out=noise)
+            noise *= std
+        ext.run_chunk(dyn, c, theta, v, x, tau_prev, q_prev, counters, ref, dist,
+                      noise[:r], block, logbook.t, dhat)
+        if bar is not None:
+            bar.update(int(counters[0]) - k0)
+    if bar is not None:
+        bar.close()
+    logbook.rows = int(counters[1])
+    out: dict[str, Any] = {"diverged_at": None, "message": "completed",
+                           "saturated": int(counters[2]), "steps_done": cfg.n}
+    if counters[2]:
+        warn_ideal_saturation(int(counters[4]) * cfg.T)
+    if counters[3] == 1:
+        k = int(counters[0])
+        t = k * cfg.T
+        bad = divergence(theta, v, cfg.q_bound, cfg.v_bound)
+        out.update(diverged_at=t, steps_done=k,
+                   message=f"diverged at t = {t:.6g} s (step {k}): {bad}")
+    return logbook, out

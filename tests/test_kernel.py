@@ -1,0 +1,153 @@
+"""tddob.loop.kernel: the compiled loop equals the reference loop (the oracle) on every
+built-in law x the strategy tests' plants, its model is the Robot's own, and where it
+cannot run ``loop="kernel"`` refuses with one line while ``loop="auto"`` falls back."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pytest
+
+from tddob import _kernel
+from tddob.controllers import build
+from tddob.errors import ConfigError
+from tddob.loop import kernel as kernel_loop
+from tddob.loop import simulate
+from tddob.model.catalog import robot_names
+from tddob.model.robot import Robot
+from tddob.plant import Friction, Plant
+from tddob.references import Quintic, Step
+from test_loop import LAWS, MHAT, PID, PLANTS, Q0, QF, PIDSpec, T, assert_same
+
+EXT, WHY = _kernel.load()
+needs_kernel = pytest.mark.skipif(EXT is None, reason=f"kernel not available: {WHY}")
+
+
+@needs_kernel
+@pytest.mark.parametrize("plant_key", list(PLANTS))
+@pytest.mark.parametrize(("name", "params", "mhat"), LAWS)
+def test_kernel_equals_the_reference_loop(two_link: Robot, name: str, params: dict,
+                                          mhat: Any, plant_key: str) -> None:
+    plant = Plant(two_link, **PLANTS[plant_key])
+    ref = Quintic(Q0, QF, 0.2)
+
+    def make() -> Any:
+        return build(name, nv=2, Mhat=mhat, T=T, Kp=100.0, Kd=20.0, **params)
+
+    kw = dict(duration=0.3, q0=Q0, seed=7, log_every=2, check_reference="ignore")
+    fast = simulate(plant, make(), ref, loop="kernel", **kw)
+    slow = simulate(plant, make(), ref, loop="reference", **kw)
+    assert fast.metadata["loop"] == "kernel" and slow.success and len(slow) == 151
+    tol = 1e-9 if params.get("estimator") == "position" else 1e-12  # as test_loop
+    assert_same(fast, slow, tol)
+
+
+@needs_kernel
+@pytest.mark.parametrize(("integrator", "substeps"), [("rk4", 1), ("rk4", 3), ("euler", 4)])
+def test_kernel_substeps_and_rk4(two_link: Robot, integrator: str, substeps: int) -> None:
+    plant = Plant(two_link, **PLANTS["quantised_noisy+stribeck"])
+    kw = dict(duration=0.2, q0=Q0, seed=3, integrator=integrator, substeps=substeps,
+              check_reference="ignore")
+    for name, params, mhat in (LAWS[2], LAWS[6]):  # TD DOB (accelerometer), STD DOB + D
+        def make(name: str = name, params: dict = params, mhat: Any = mhat) -> Any:
+            return build(name, nv=2, Mhat=mhat, T=T, Kp=100.0, Kd=20.0, **params)
+
+        ref = Quintic(Q0, QF, 0.1)
+        assert_same(simulate(plant, make(), ref, loop="kernel", **kw),
+                    simulate(plant, make(), ref, loop="reference", **kw))
+
+
+@needs_kernel
+def test_kernel_continuous_joint_and_divergence() -> None:
+    robot = Robot.from_name("double_pendulum_continuous")
+    Mh = robot.mass_matrix(robot.configuration(np.zeros(2)))
+    ref = Quintic([0.0, 0.0], [4 * np.pi, -4 * np.pi], 0.5)
+    c = {"nv": 2, "Mhat": Mh, "T": T, "Kp": 400.0, "Kd": 40.0, "K": 1.0, "D": 0.5}
+    kw = dict(duration=0.8, q0=[0.0, 0.0], check_reference="ignore")
+    a = simulate(Plant(robot), build("stddob", **c), ref, loop="kernel", **kw)
+    b = simulate(Plant(robot), build("stddob", **c), ref, loop="reference", **kw)
+    assert a.metadata["nq"] == 4 and abs(a.theta[-1, 0]) > 2 * np.pi  # unwrapped, turned
+    assert_same(a, b, 1e-10)  # as test_loop's continuous-joint equality
+    # a loop that diverges stops at the same instant with the same message
+    wild = {"nv": 2, "Mhat": Mh, "T": T, "Kp": 4e6, "Kd": 1e4}
+    kw = dict(duration=0.5, q0=[0.0, 0.0], v_bound=50.0, check_reference="ignore")
+    a = simulate(Plant(robot), build("pd", **wild), Step([1.0, 1.0]), loop="kernel", **kw)
+    b = simulate(Plant(robot), build("pd", **wild), Step([1.0, 1.0]), loop="reference", **kw)
+    assert not b.success and "diverged" in b.message
+    assert_same(a, b)
+
+
+@needs_kernel
+def test_kernel_runs_a_registered_law(two_link: Robot) -> None:
+    plant = Plant(two_link, friction=Friction(Fc=1.0, Fv=3.0), tau_limit=[40.0, 20.0])
+
+    def make() -> Any:
+        return PID(PIDSpec(nv=2, Mhat=MHAT, T=T, Kp=100.0, Kd=20.0, Ki=300.0,
+                           tau_limit=[50.0, 50.0]))
+
+    kw = dict(duration=0.5, q0=Q0, log_every=3)
+    a = simulate(plant, make(), Step(QF), **kw)
+    assert a.metadata["loop"] == "kernel"
+    assert_same(a, simulate(plant, make(), Step(QF), loop="reference", **kw))
+
+
+@needs_kernel
+@pytest.mark.parametrize("name", robot_names())
+def test_kernel_model_is_the_robots_own(name: str) -> None:
+    """M(q), h(q, v) and ABA of the serialised model equal Python's to 1e-14."""
+    import pinocchio as pin
+
+    robot = Robot.from_name(name)
+    dyn = kernel_loop.dynamics(robot)
+    assert (dyn.nq, dyn.nv) == (robot.nq, robot.nv)
+    rng = np.random.default_rng(1)
+    model, data = robot.model, robot.model.createData()
+    for _ in range(3):
+        theta, v, tau = (rng.uniform(-1.0, 1.0, robot.nv) for _ in range(3))
+        q = robot.configuration(theta)
+        M = pin.crba(model, data, q)
+        M = np.triu(M) + np.triu(M, 1).T
+        for got, want in ((dyn.mass(theta), M),
+                          (dyn.bias(theta, v), pin.nonLinearEffects(model, data, q, v)),
+                          (dyn.aba(theta, v, tau), pin.aba(model, data, q, v, tau))):
+            scale = max(1.0, float(np.abs(want).max()))
+            np.testing.assert_allclose(got, want, rtol=0, atol=1e-14 * scale)
+
+
+def test_loop_kernel_refused_and_auto_falls_back(two_link: Robot,
+                                                 monkeypatch: pytest.MonkeyPatch) -> None:
+    plant = Plant(two_link)
+    oracle = build("ct", nv=2, T=T, Kp=100.0, Kd=20.0, robot=two_link)
+    with pytest.raises(ConfigError, match="loop: 'kernel' cannot run .*LinearLaw"):
+        simulate(plant, oracle, Step(QF), duration=0.01, loop="kernel")
+    # no kernel built (a machine without a compiler): auto runs fused and says why
+    monkeypatch.setattr(_kernel, "_CACHE", [(None, "the compiled kernel is not built")])
+    pd = build("pd", nv=2, Mhat=MHAT, T=T, Kp=100.0, Kd=20.0)
+    res = simulate(plant, pd, Step(QF), duration=0.01, q0=Q0)
+    assert res.metadata["loop"] == "fused"
+    assert res.metadata["loop_reason"] == "kernel skipped: the compiled kernel is not built"
+    with pytest.raises(ConfigError, match="kernel is not built"):
+        simulate(plant, pd, Step(QF), duration=0.01, q0=Q0, loop="kernel")
+
+
+def test_kernel_version_check_refuses_a_foreign_build(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A module built against another libpinocchio is never loaded: a clear reason."""
+    import importlib.metadata as md
+    import types
+
+    info = types.SimpleNamespace(LIBPINOCCHIO="0.0.1", CMEEL_BOOST=md.version("cmeel-boost"))
+    real = _kernel.importlib.import_module
+
+    def fake(name: str) -> Any:
+        if name == "tddob._kernel._build_info":
+            return info
+        if name == "tddob._kernel._ext":
+            raise AssertionError("a foreign build must not be loaded")
+        return real(name)
+
+    monkeypatch.setattr(_kernel.importlib, "import_module", fake)
+    ext, why = _kernel._try_load()
+    assert ext is None
+    assert why.startswith("the compiled kernel was built against libpinocchio 0.0.1")
+    assert "reinstall tddob" in why
