@@ -27,7 +27,8 @@ list(PREPEND CMAKE_PREFIX_PATH "${CMEEL_PREFIX}" "${NANOBIND_DIR}")
 find_package(nanobind CONFIG REQUIRED)
 find_package(pinocchio CONFIG REQUIRED)
 
-nanobind_add_module(_ext NB_STATIC kernel.cpp)
+# NOMINSIZE: nanobind's default -Os would make Eigen's code several times slower
+nanobind_add_module(_ext NB_STATIC NOMINSIZE kernel.cpp)
 target_link_libraries(_ext PRIVATE pinocchio::pinocchio_default)
 target_compile_features(_ext PRIVATE cxx_std_17)
 # the wheel's libraries, found beside the module at run time (site-packages/cmeel.prefix)

@@ -34,7 +34,7 @@ using Counters = Eigen::Ref<Eigen::Matrix<int64_t, Eigen::Dynamic, 1>>;
 struct Dynamics {
   pinocchio::Model model;
   pinocchio::Data data;
-  Vec q_neutral, q, u;
+  Vec q_neutral, q, th, u;
   bool vector_space;
 
   explicit Dynamics(const std::string &serialised) {
@@ -51,27 +51,31 @@ struct Dynamics {
     if (vector_space) {
       q = theta;
     } else {
-      pinocchio::integrate(model, q_neutral, theta, q);
+      th = theta;
+      pinocchio::integrate(model, q_neutral, th, q);
     }
     return q;
   }
 
+  // (every argument an Eigen::Ref<const VectorXd>: the calls resolve to libpinocchio's
+  // own explicit instantiations instead of compiling the algorithms into this module)
+
   // ABA(q(theta), v, tau)
-  Vec aba(const CRefV &theta, const CRefV &v, const CRefV &tau) {
-    return pinocchio::aba(model, data, config(theta), v, tau);
+  const Vec &aba(const CRefV &theta, const CRefV &v, const CRefV &tau) {
+    return pinocchio::aba(model, data, CRefV(config(theta)), v, tau);
   }
 
   // M(q(theta)), both triangles
   MatR mass(const CRefV &theta) {
-    pinocchio::crba(model, data, config(theta));
+    pinocchio::crba(model, data, CRefV(config(theta)));
     data.M.triangularView<Eigen::StrictlyLower>() =
         data.M.transpose().triangularView<Eigen::StrictlyLower>();
     return data.M;
   }
 
   // h(q(theta), v)
-  Vec bias(const CRefV &theta, const CRefV &v) {
-    return pinocchio::nonLinearEffects(model, data, config(theta), v);
+  const Vec &bias(const CRefV &theta, const CRefV &v) {
+    return pinocchio::nonLinearEffects(model, data, CRefV(config(theta)), v);
   }
 };
 
@@ -147,7 +151,7 @@ void disturbance(const Config &c, const CRefM &dist, Eigen::Index row, Vec &d) {
 }
 
 // ABA(q, v, tau - f + d)
-Vec accel(Dynamics &dyn, const Vec &theta, const Vec &v, const Vec &tau, const Vec &f,
+const Vec &accel(Dynamics &dyn, const Vec &theta, const Vec &v, const Vec &tau, const Vec &f,
           const Vec &d) {
   dyn.u = tau - f + d;
   return dyn.aba(theta, v, dyn.u);
