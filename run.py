@@ -6,8 +6,9 @@
     python3 run.py tddob ARGS...         any tddob command inside the project's venv
 
 Each creates the virtual environment ``.venv`` beside this file on first use (or when
-pyproject.toml changed since) and installs tddob into it, editable, with the extras
-the command needs. Nothing outside the clone is touched.
+pyproject.toml or the compiled loop's sources changed since) and installs tddob into it,
+editable, with the extras the command needs; the install builds the compiled loop
+(src/tddob/_kernel) where a C++ compiler is found. Nothing outside the clone is touched.
 """
 
 from __future__ import annotations
@@ -26,8 +27,14 @@ PY = BIN / ("python.exe" if os.name == "nt" else "python")
 
 
 def _stamp(extras: str) -> str:
+    """What the install depends on: pyproject.toml, the extras and the compiled loop's
+    sources (a changed kernel.cpp is rebuilt on the next command)."""
     h = hashlib.sha256((ROOT / "pyproject.toml").read_bytes())
     h.update(extras.encode())
+    kernel = ROOT / "src" / "tddob" / "_kernel"
+    for path in sorted(kernel.glob("*.cpp")) + sorted(kernel.glob("CMakeLists.txt")):
+        h.update(path.name.encode())
+        h.update(path.read_bytes())
     return h.hexdigest()
 
 

@@ -18,6 +18,8 @@ line and ``loop="auto"`` takes the Python fused loop, saying so in
 from __future__ import annotations
 
 import logging
+import threading
+import weakref
 from typing import Any
 
 import numpy as np
@@ -37,6 +39,7 @@ _KNOWN_PLANT = frozenset({"robot", "friction", "_friction_kernel", "tau_limit",
                           "tau_limit_source", "disturbances", "_disturbance_kernel",
                           "sensors", "interface", "tau_rate_limit"})
 _SAID: list[str] = []
+_LOCAL = threading.local()
 
 
 def _ext() -> tuple[Any, str]:
@@ -65,12 +68,27 @@ def unsupported(plant: Any, law: Any) -> str:
     return ""
 
 
-def dynamics(robot: Any) -> Any:
-    """The kernel's Dynamics of ``robot``'s own Pinocchio model (serialised, not re-parsed)."""
+def dynamics(robot: Any, *, cached: bool = False) -> Any:
+    """The kernel's Dynamics of ``robot``'s own Pinocchio model (serialised, not re-parsed).
+
+    ``cached``: reuse the one built for this Robot object and this model object by this
+    thread (serialising and loading the Panda's model costs about 3.5 ms, about 1 us per
+    instant of a 3 s run). Its scratch Data is the thread's own. A model edited in place
+    after a run would not be seen: the toolkit never does (every variant is a new Robot),
+    and ``simulate`` takes a fresh copy whenever the Robot holds another model object.
+    """
     ext, why = _ext()
     if ext is None:
         raise RuntimeError(why)
-    return ext.Dynamics(robot.model.saveToString())
+    if not cached:
+        return ext.Dynamics(robot.model.saveToString())
+    cache = getattr(_LOCAL, "dyn", None)
+    if cache is None:
+        cache = _LOCAL.dyn = weakref.WeakKeyDictionary()
+    hit = cache.get(robot)
+    if hit is None or hit[0] is not robot.model:
+        hit = cache[robot] = (robot.model, ext.Dynamics(robot.model.saveToString()))
+    return hit[1]
 
 
 def _config(ext: Any, arm: Arm, law: Any, cfg: LoopConfig, G: Any, sensors: Any) -> Any:
@@ -130,7 +148,7 @@ def run_kernel(arm: Arm, plant: Any, controller: Any, law: Any, reference: Any,
     controller.reset(theta0.copy(), v_init.copy())
     sensors = plant.start_sensors(cfg.T, rng, law.acceleration == "sensor")
     c = _config(ext, arm, law, cfg, G, sensors)
-    dyn = dynamics(plant.robot) if dyn is None else dyn
+    dyn = dynamics(plant.robot, cached=True) if dyn is None else dyn
     theta, v = theta0.astype(float).copy(), v_init.astype(float).copy()
     x = np.ascontiguousarray(law.initial_state(theta0, v_init), dtype=float)
     tau_prev, q_prev = np.zeros(n), np.zeros(n)
