@@ -1,6 +1,6 @@
 """The benchmark harness runs (--quick) and reports the table's shape; no speed asserted.
 
-What is measured is fixed by issue 13 (the whole simulate() call, Panda, every built-in
+What is measured is fixed by issues 13 and 21 (the whole simulate() call, Panda, every built-in
 controller with exact sensors and with an encoder + noise, batched B = 64): the test
 checks that every one of those rows and its target is in the report, not the numbers.
 """
@@ -12,9 +12,15 @@ import json
 import pytest
 
 from tddob.benchmark import (
+    ACCEL_LIMIT,
+    BATCH_LIMIT,
     HEADLINE_CONTROLLERS,
+    HEADLINE_LIMIT,
     SENSORS,
+    SUBSTEP_LIMIT,
+    SUBSTEPS,
     TARGETS,
+    THREADS_SPEEDUP,
     chain_urdf,
     format_table,
 )
@@ -49,15 +55,25 @@ def test_quick_benchmark_reports_every_row_and_target(tmp_path, capsys):
         assert report["quick"] is True
         head, batch = report["headline"], report["batched"]
         assert head["robot"] == "panda" and head["aba_us"] > 0
-        assert {(r["controller"], r["sensors"]) for r in head["rows"]} == cells
+        substeps = ("pd", f"exact, {SUBSTEPS} sub-steps")
+        assert {(r["controller"], r["sensors"]) for r in head["rows"]} == cells | {substeps}
         assert {(r["controller"], r["sensors"]) for r in batch["rows"]} == cells
         for r in head["rows"] + batch["rows"]:
             assert {"wall_s", "steps", "ratio", "cpu_ratio", "limit", "met", "stable",
                     "loop"} <= set(r)
             assert r["met"] == (r["ratio"] <= r["limit"])
-        assert {r["limit"] for r in head["rows"]} == {2.0}
-        assert {r["limit"] for r in batch["rows"]} == {1.5}
+        # issue 21's targets: 1.3x, the accelerometer 1.8x, 10 sub-steps 1.15x ten ABA
+        limits = {(r["controller"], r["sensors"]): r["limit"] for r in head["rows"]}
+        assert limits.pop(substeps) == SUBSTEP_LIMIT
+        assert {lim for (c, _), lim in limits.items() if c == "tddob:accel=sensor"} == {
+            ACCEL_LIMIT}
+        assert {lim for (c, _), lim in limits.items() if c != "tddob:accel=sensor"} == {
+            HEADLINE_LIMIT}
+        assert {r["limit"] for r in batch["rows"]} == {BATCH_LIMIT}
+        tr = batch["threads"]
+        assert tr["met"] == (tr["speedup"] >= THREADS_SPEEDUP)
         keys = set(report["targets"])
+        assert f"batch_B{batch['B']}_threads" in keys
         assert {f"simulate[{c}|{s}]" for c, s in cells} <= keys
         assert {f"batch_B{batch['B']}[{c}|{s}]" for c, s in cells} <= keys
         assert {k for k, _, _ in TARGETS} <= keys

@@ -13,7 +13,7 @@ from tddob import _kernel
 from tddob.controllers import build
 from tddob.errors import ConfigError
 from tddob.loop import kernel as kernel_loop
-from tddob.loop import simulate
+from tddob.loop import simulate, simulate_batch
 from tddob.model.catalog import robot_names
 from tddob.model.robot import Robot
 from tddob.plant import Friction, Plant
@@ -41,6 +41,11 @@ def test_kernel_equals_the_reference_loop(two_link: Robot, name: str, params: di
     assert fast.metadata["loop"] == "kernel" and slow.success and len(slow) == 151
     tol = 1e-9 if params.get("estimator") == "position" else 1e-12  # as test_loop
     assert_same(fast, slow, tol)
+    batch = simulate_batch(plant, [make(), make()], ref, T=T, duration=0.3, q0=Q0,
+                           seeds=[7, 8], log_every=2, check_reference="ignore",
+                           loop="kernel", threads=2)
+    assert batch[0].metadata["loop"] == "kernel" and batch[1].metadata["seed"] == 8
+    assert_same(batch[0], slow, tol)
 
 
 @needs_kernel
@@ -151,3 +156,31 @@ def test_kernel_version_check_refuses_a_foreign_build(monkeypatch: pytest.Monkey
     assert ext is None
     assert why.startswith("the compiled kernel was built against libpinocchio 0.0.1")
     assert "reinstall tddob" in why
+
+
+@needs_kernel
+def test_kernel_batch_per_arm_plants_laws_and_refusals(two_link: Robot) -> None:
+    """Per-arm laws, plants (a payload variant: two models) and seeds: arm b equals the
+    reference loop of arm b alone; a batched controller is refused by loop='kernel'."""
+    from tddob.plant import Interface
+
+    heavy = two_link.with_payload(0.5)
+    plants = [Plant(two_link, **PLANTS["exact+coulomb"]), Plant(heavy, **PLANTS[
+        "quantised_noisy+stribeck"]), Plant(two_link, **PLANTS["differenced+smooth+limits"])]
+    laws = [LAWS[0], LAWS[6], LAWS[7]]  # (a batch shares its acceleration input)
+
+    def make() -> list[Any]:
+        return [build(n, nv=2, Mhat=m, T=T, Kp=100.0, Kd=20.0, **p) for n, p, m in laws]
+
+    ref = Quintic(Q0, QF, 0.2)
+    kw = dict(duration=0.2, q0=Q0, check_reference="ignore", substeps=1)
+    br = simulate_batch(plants, make(), ref, T=T, seeds=[1, 2, 3], **kw)
+    assert br.groups == [[0, 2], [1]]
+    for b, c in enumerate(make()):
+        assert br[b].metadata["loop"] == "kernel"
+        assert_same(br[b], simulate(plants[b], c, ref, seed=b + 1, loop="reference", **kw))
+    batched = build("pd", nv=2, Mhat=np.stack([MHAT, MHAT]), T=T, Kp=100.0, Kd=20.0)
+    with pytest.raises(ConfigError, match="loop: 'kernel' cannot run this batch"):
+        simulate_batch(plants[0], batched, ref, T=T, B=2, loop="kernel", **kw)
+    rate = Plant(two_link, interface=Interface(tau_rate_limit=100.0))
+    assert simulate_batch(rate, make(), ref, T=T, **kw)[0].metadata["loop"] == "batched"

@@ -89,7 +89,7 @@ def test_the_three_strategies_agree(two_link: Robot, name: str, params: dict, mh
     assert_same(fused, slow, tol)
     batch = simulate_batch(plant, [make(), make()], ref, T=T, duration=0.3, q0=Q0,
                            seeds=[7, 8], log_every=2, check_reference="ignore")
-    assert batch[0].metadata["loop"] == "batched"
+    assert batch[0].metadata["loop"] in ("kernel", "batched")  # auto: the kernel if built
     assert_same(batch[0], slow, tol)
 
 

@@ -1,17 +1,20 @@
 """The benchmark harness (``tddob bench``, ``python benchmarks/bench.py``): what a run costs.
 
-**The headline** (the targets of issue 13): the wall clock of the *whole*
-:func:`tddob.simulate` call (an outside timer: build and logging included, not the
+**The headline** (the targets of issue 21, the compiled loop): the wall clock of the
+*whole* :func:`tddob.simulate` call (an outside timer: build and logging included, not the
 loop's own counter) on the Panda, 3 s at T = 1 ms, friction on, full logging, a loop
 that stays stable the whole run (checked: ``success`` and the run's stability verdict),
 per sampling period and as a ratio to one raw ``pin.aba`` call on the same robot in the
 same process, for every built-in controller with a constant M̂ (PD, TD DOB with sensor
 and with estimated acceleration, STD DOB with damping D, Ohnishi DOB), once with exact
 sensors and once with an encoder (2^16 counts per revolution) and noise; target
-**<= 2.0x**. Then **batched**: B = 64 arms, one controller object per arm and per-arm
-seeds, per arm-period, as a ratio to ``pin.abaInParallel``'s own per-arm cost at the
-same B; target **<= 1.5x** for every controller. Each run is a
-:class:`~tddob.scenario.Scenario` (so the benchmark measures the runs users make).
+**<= 1.3x** (TD DOB with the accelerometer, a second ABA per instant, **<= 1.8x**); PD
+with 10 sub-steps per instant **<= 1.15x** ten ``pin.aba`` calls. Then **batched**: B = 64
+arms, one controller object per arm and per-arm seeds, per arm-period, as a ratio to
+``pin.abaInParallel``'s own per-arm cost at the same B on one thread; target **<= 1.3x**
+for every controller, and the batch on two threads **>= 1.7x** faster than on one. The
+``loop`` column says which strategy ran (``kernel`` where the compiled loop is built).
+Each run is a :class:`~tddob.scenario.Scenario` (so the benchmark measures the runs users make).
 
 **Context** (the older figures): per-call costs of CRBA / RNEA / each controller's step
 on two_link, ur5, panda and a generated chain of N = 2 .. 64 links (:func:`chain_urdf`),
@@ -55,8 +58,14 @@ SENSORS: dict[str, dict[str, Any] | None] = {
     "exact": None,
     "encoder+noise": {"counts_per_rev": 2 ** 16, "position": 2e-5, "velocity": 2e-3},
 }
-HEADLINE_LIMIT = 2.0
-BATCH_LIMIT = 1.5
+HEADLINE_LIMIT = 1.3
+#: TD DOB with the accelerometer: a second ABA per instant (a_k^- under the held torque)
+ACCEL_LIMIT = 1.8
+#: 10 sub-steps per instant over ten pin.aba calls
+SUBSTEPS, SUBSTEP_LIMIT = 10, 1.15
+BATCH_LIMIT = 1.3
+#: the batch on two threads must be this much faster than on one
+THREADS_SPEEDUP = 1.7
 BATCH_SIZE = 64
 #: (key, description, limit): the other figures' targets (each a ratio that must stay <= limit)
 TARGETS = (
@@ -280,12 +289,34 @@ def headline(*, quick: bool = False, robot_name: str = "panda",
             steps = int(round(duration / 1e-3))
             ratio = wall / steps / t_aba
             inner = res.metadata.get("wall_time_s")  # the loop's own timer: what is not setup
+            limit = ACCEL_LIMIT if label == "tddob:accel=sensor" else HEADLINE_LIMIT
             rows.append({"controller": label, "sensors": sensors, "wall_s": wall,
                          "steps": steps, "per_step_us": wall / steps * 1e6, "ratio": ratio,
                          "loop_timer_us": None if inner is None else inner / steps * 1e6,
-                         "cpu_ratio": cpu / steps / t_aba, "limit": HEADLINE_LIMIT,
-                         "met": bool(ratio <= HEADLINE_LIMIT),
+                         "cpu_ratio": cpu / steps / t_aba, "limit": limit,
+                         "met": bool(ratio <= limit),
                          "stable": _stable(res), "loop": res.metadata.get("loop")})
+    # sub-steps: PD, exact sensors, SUBSTEPS plant steps per instant, over SUBSTEPS ABA calls
+    say(f"bench: {robot_name} pd, {SUBSTEPS} sub-steps")
+    b = _scenario(robot_name, robot, "pd", "exact", duration=duration).build(cache=True)
+    kw = {**b.sim_kwargs, "substeps": SUBSTEPS}
+    simulate(b.plant, b.controller, b.reference, **kw)
+    walls, cpus = [], []
+    for _ in range(repeats):
+        t0, c0 = time.perf_counter(), time.process_time()
+        res = simulate(b.plant, b.controller, b.reference, **kw)
+        walls.append(time.perf_counter() - t0)
+        cpus.append(time.process_time() - c0)
+    wall, cpu = sorted(walls)[len(walls) // 2], sorted(cpus)[len(cpus) // 2]
+    steps = int(round(duration / 1e-3))
+    ratio = wall / steps / (SUBSTEPS * t_aba)
+    inner = res.metadata.get("wall_time_s")
+    rows.append({"controller": "pd", "sensors": f"exact, {SUBSTEPS} sub-steps", "wall_s": wall,
+                 "steps": steps, "per_step_us": wall / steps * 1e6, "ratio": ratio,
+                 "loop_timer_us": None if inner is None else inner / steps * 1e6,
+                 "cpu_ratio": cpu / steps / (SUBSTEPS * t_aba), "limit": SUBSTEP_LIMIT,
+                 "met": bool(ratio <= SUBSTEP_LIMIT), "stable": _stable(res),
+                 "loop": res.metadata.get("loop"), "per": f"{SUBSTEPS} x pin.aba"})
     return {"robot": robot_name, "T": 1e-3, "duration": duration, "aba_us": t_aba * 1e6,
             "rows": rows}
 
@@ -343,8 +374,26 @@ def batched(*, quick: bool = False, robot_name: str = "panda", B: int = BATCH_SI
                          "met": bool(ratio <= BATCH_LIMIT),
                          "stable": all(_stable(r) for r in br.results),
                          "loop": br.results[0].metadata.get("loop")})
+    # two threads against one: the first controller, exact sensors
+    label = next(iter(HEADLINE_CONTROLLERS))
+    say(f"bench: batched B = {B} {label} on 1 and 2 threads")
+    arms = [_scenario(robot_name, robot, label, "exact", duration=duration,
+                      seed=i).build(cache=True) for i in range(B)]
+    kw = {k: v for k, v in arms[0].sim_kwargs.items() if k not in ("q0", "v0", "seed", "loop")}
+    walls = {}
+    for threads in (1, 2):
+        t0 = time.perf_counter()
+        br = simulate_batch([a.plant for a in arms], [a.controller for a in arms],
+                            [a.reference for a in arms], q0=np.array([a.q0 for a in arms]),
+                            v0=np.zeros((B, nv)), seeds=list(range(B)), threads=threads, **kw)
+        walls[threads] = time.perf_counter() - t0
+    speedup = walls[1] / walls[2]
+    threads_row = {"controller": label, "sensors": "exact", "wall_1_s": walls[1],
+                   "wall_2_s": walls[2], "speedup": speedup, "limit": THREADS_SPEEDUP,
+                   "met": bool(speedup >= THREADS_SPEEDUP),
+                   "loop": br.results[0].metadata.get("loop")}
     return {"robot": robot_name, "B": B, "duration": duration,
-            "abaInParallel_per_arm_us": t_par * 1e6, "rows": rows}
+            "abaInParallel_per_arm_us": t_par * 1e6, "rows": rows, "threads": threads_row}
 
 
 def _import_times(*, quick: bool) -> dict[str, Any]:
@@ -456,6 +505,12 @@ def _targets(head: dict[str, Any], batch: dict[str, Any], ctx: dict[str, Any] | 
                            f"({batch['robot']}, B = {batch['B']}, {r['controller']}, "
                            f"{r['sensors']} sensors)",
             "value": r["ratio"], "limit": r["limit"], "met": r["met"], "stable": r["stable"]}
+    tr = batch.get("threads")
+    if tr is not None:
+        out[f"batch_B{batch['B']}_threads"] = {
+            "description": f"simulate_batch() on 1 thread / on 2 threads ({batch['robot']}, "
+                           f"B = {batch['B']}, {tr['controller']}; must be >= the limit)",
+            "value": tr["speedup"], "limit": tr["limit"], "met": tr["met"], "at_least": True}
     if ctx is None:  # the context figures were not measured: no target to report
         return out
     values = {"controller_7dof": ctx["robots"]["panda"]["ratio"]["step_stddob"],
@@ -546,6 +601,19 @@ def plot_report(report: dict[str, Any], path: str | Path) -> Path:
     return write_bytes(path, buf.getvalue())
 
 
+def _kernel_line() -> str:
+    """Whether the compiled loop is built here (and against which libpinocchio)."""
+    from tddob._kernel import load
+
+    ext, why = load()
+    if ext is None:
+        return f"compiled loop: not available ({why})"
+    import tddob._kernel._build_info as info  # type: ignore[import-not-found]
+
+    return (f"compiled loop: built against libpinocchio {info.LIBPINOCCHIO} (install time "
+            "from a fresh clone: docs/performance.md)")
+
+
 def _met(flag: bool | None) -> str:
     return {True: "met", False: "NOT MET", None: "n/a"}[flag]
 
@@ -562,7 +630,7 @@ def format_table(report: dict[str, Any]) -> str:
              f"{HEADLINE_LIMIT:g}x",
              f"{'controller':<24} {'sensors':<14} {'us/step':>9} {'in loop':>8} {'ratio':>7} "
              f"{'cpu':>6} {'stable':>7} {'loop':>10}  target"]
-    for r in head["rows"]:
+    for r in head["rows"]:  # (the sub-steps row is over SUBSTEPS pin.aba calls)
         inner = "n/a" if r.get("loop_timer_us") is None else f"{r['loop_timer_us']:.2f}"
         lines.append(f"{r['controller']:<24} {r['sensors']:<14} {r['per_step_us']:>9.2f} "
                      f"{inner:>8} {r['ratio']:>7.2f} {r['cpu_ratio']:>6.2f} {str(r['stable']):>7} "
@@ -576,6 +644,12 @@ def format_table(report: dict[str, Any]) -> str:
         lines.append(f"{r['controller']:<24} {r['sensors']:<14} {r['per_arm_step_us']:>9.2f} "
                      f"{r['ratio']:>7.2f} {r['cpu_ratio']:>6.2f} {str(r['stable']):>7} "
                      f"{str(r['loop']):>10}  {_met(r['met'])}")
+    tr = batch.get("threads")
+    if tr is not None:
+        lines.append(f"two threads: {tr['wall_1_s']:.3f} s on 1, {tr['wall_2_s']:.3f} s on 2: "
+                     f"{tr['speedup']:.2f}x faster (target >= {tr['limit']:g}x) "
+                     f"{_met(tr['met'])}")
+    lines.append(_kernel_line())
     ctx = report.get("context")
     if ctx:
         lines += ["", "context: per call, as a ratio to pin.aba on the same robot "
@@ -605,7 +679,8 @@ def format_table(report: dict[str, Any]) -> str:
     lines += ["", f"targets: {n_met} of {len(targets)} met"]
     for t in targets.values():
         v = "n/a" if t["value"] is None else f"{t['value']:.2f}"
-        lines.append(f"  {_met(t['met']):>8}  {v:>6} <= {t['limit']:<4}  {t['description']}")
+        op = ">=" if t.get("at_least") else "<="
+        lines.append(f"  {_met(t['met']):>8}  {v:>6} {op} {t['limit']:<4}  {t['description']}")
     if report["quick"]:
         lines.append("(--quick: tiny runs, the numbers are not meaningful)")
     return "\n".join(lines)

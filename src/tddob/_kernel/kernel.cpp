@@ -46,6 +46,12 @@ struct Dynamics {
     vector_space = model.nq == model.nv;
   }
 
+  // the same model with its own scratch (one per thread of a batch)
+  Dynamics(const Dynamics &other)
+      : model(other.model), data(other.model), q_neutral(other.q_neutral),
+        q(other.q_neutral), th(other.q_neutral.size()), u(Vec::Zero(other.model.nv)),
+        vector_space(other.vector_space) {}
+
   // Pinocchio's q for joint coordinates theta (theta itself when nq == nv)
   const Vec &config(const CRefV &theta) {
     if (vector_space) {
@@ -374,6 +380,8 @@ NB_MODULE(_ext, m) {
   m.attr("pinocchio_version") = PINOCCHIO_VERSION;
   nb::class_<Dynamics>(m, "Dynamics")
       .def(nb::init<const std::string &>(), nb::arg("serialised"))
+      .def("copy", [](const Dynamics &d) { return Dynamics(d); },
+           "the same model with its own scratch Data")
       .def_prop_ro("nq", [](const Dynamics &d) { return d.model.nq; })
       .def_prop_ro("nv", [](const Dynamics &d) { return d.model.nv; })
       .def("aba", &Dynamics::aba, nb::arg("theta"), nb::arg("v"), nb::arg("tau"))

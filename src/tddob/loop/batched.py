@@ -70,6 +70,7 @@ from tddob.loop.contract import (
     spec_dict,
 )
 from tddob.loop.fused import law_of
+from tddob.loop.kernel import batch_unsupported, run_batch
 from tddob.model.robot import forward_dynamics_function
 from tddob.plant import Plant, sign_or_tanh
 from tddob.references import Reference, new_sample
@@ -222,7 +223,8 @@ def simulate_batch(plants: Plant | Sequence[Plant], controllers: Any,
                    substeps: int | str = "auto",
                    integrator: str = "euler", log_every: int = 1, seeds: Any = None,
                    threads: int = 1, progress: bool = False, q_bound: float = 1e3,
-                   v_bound: float = 1e4, check_reference: str = "error") -> BatchResult:
+                   v_bound: float = 1e4, check_reference: str = "error",
+                   loop: str = "auto") -> BatchResult:
     """Run B closed loops of one robot together (see the module docstring).
 
     Args:
@@ -243,8 +245,13 @@ def simulate_batch(plants: Plant | Sequence[Plant], controllers: Any,
         seeds: None (fresh entropy per arm), an int (B per-arm seeds drawn from
             ``np.random.SeedSequence(seeds)``), or a sequence of B ints; each arm's seed is
             in its metadata, so ``simulate(..., seed=that)`` repeats the arm alone.
-        threads: threads for ``abaInParallel`` (>= 1; on a shared machine 1 is often
-            fastest).
+        threads: threads for ``abaInParallel`` or the kernel's arms (>= 1; on a shared
+            machine 1 is often fastest).
+        loop: ``"auto"`` (the compiled kernel, one run per arm on ``threads`` threads,
+            when every arm has a controller with a one-arm LinearLaw and a plant the
+            kernel models; else the Python batch), ``"python"`` (the batch on (B, nv)
+            arrays) or ``"kernel"`` (refused with the reason where it cannot run).
+            ``metadata["loop"]`` says which ran (``"kernel"`` or ``"batched"``).
 
     Returns:
         A :class:`BatchResult` (arm b's Result is ``result[b]``).
@@ -253,6 +260,7 @@ def simulate_batch(plants: Plant | Sequence[Plant], controllers: Any,
         ConfigError / ShapeError: invalid arguments; SimulationError: a controller that
         does not follow the protocol.
     """
+    loop = val.choice("loop", loop, ("auto", "python", "kernel"))
     s = _arms(plants, controllers, references, B, q0, v0)
     auto = isinstance(substeps, str)
     s.cfg = configure(T, s.clist, duration=duration, nv=s.nv, batch=s.nB,
@@ -260,6 +268,11 @@ def simulate_batch(plants: Plant | Sequence[Plant], controllers: Any,
                       log_every=log_every, q_bound=q_bound, v_bound=v_bound, progress=progress)
     _settle(s, q0, v0, seeds, threads, check_reference)
     s.step = _batch_step(s, substeps)
+    why = batch_unsupported(s)
+    if loop == "kernel" and why:
+        raise ConfigError(f"loop: 'kernel' cannot run this batch: {why}; use 'auto'")
+    if loop != "python" and not why:
+        return _kernel_batch(s)
     run = _Batch(s)
     cfg = s.cfg
     bar = progress_bar(cfg, f"simulate_batch {s.robot.name} x{s.nB}")
@@ -670,6 +683,28 @@ class _Batch:
                               controller_object=s.clist[b] if s.per_arm_specs else None,
                               interface=iface))
         return out
+
+
+def _kernel_batch(s: _Setup) -> BatchResult:
+    """The batch on the compiled kernel (:func:`tddob.loop.kernel.run_batch`)."""
+    runs, wall = run_batch(s)
+    cfg = s.cfg
+    versions = package_versions()
+    results = []
+    with one_blas_thread():
+        for b, (logbook, out, arm) in enumerate(runs):
+            run = {**cfg.metadata(), "step": s.step, "seed": s.seeds[b],
+                   "q0": s.theta0[b].tolist(), "v0": s.v_init[b].tolist(),
+                   "batch": {"index": b, "size": s.nB, "threads": s.threads}}
+            instants = cfg.n + 1 if out["diverged_at"] is None else out["steps_done"]
+            results.append(finish(
+                logbook.arrays(logbook.rows), logbook.rows, s.plist[b].robot, s.plist[b],
+                spec_dict(s.clist[b]), s.rlist[b], s.acc_mode, out["diverged_at"],
+                out["message"], wall, out["steps_done"], out["saturated"], run,
+                path="kernel", versions=versions, controller_object=s.clist[b],
+                interface=arm.report(instants, s.plist[b])))
+    return BatchResult(results, wall_time_s=wall, threads=s.threads,
+                       groups=model_groups(s.plist))
 
 
 #: the LOG_FIELDS in the order of _Batch.W

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import logging
 import threading
+import time
 import weakref
 from typing import Any
 
@@ -26,8 +27,9 @@ import numpy as np
 
 from tddob.loop.config import LoopConfig
 from tddob.loop.contract import Arm, Log, divergence, progress_bar, warn_ideal_saturation
+from tddob.loop.fused import law_of
 
-__all__ = ["run_kernel", "unsupported", "dynamics", "CHUNK"]
+__all__ = ["run_kernel", "unsupported", "dynamics", "CHUNK", "run_batch", "batch_unsupported"]
 
 log = logging.getLogger("tddob.loop")
 
@@ -194,3 +196,50 @@ def run_kernel(arm: Arm, plant: Any, controller: Any, law: Any, reference: Any,
         out.update(diverged_at=t, steps_done=k,
                    message=f"diverged at t = {t:.6g} s (step {k}): {bad}")
     return logbook, out
+
+
+def batch_unsupported(s: Any) -> str:
+    """'' when the kernel can run every arm of a batch (B controllers with one-arm
+    LinearLaws, every plant supported), else why not."""
+    if not s.per_arm_specs or len(s.clist) != s.nB:
+        return "a batched controller (the kernel runs one controller per arm)"
+    for c, plant in zip(s.clist, s.plist, strict=True):
+        why = unsupported(plant, law_of(c))
+        if why:
+            return why
+    return ""
+
+
+def run_batch(s: Any) -> tuple[list[tuple[Log, dict[str, Any], Arm]], float]:
+    """B arms, each the single-arm kernel run with its own seed (so ``simulate(...,
+    seed=that)`` repeats an arm alone), on ``s.threads`` threads (the kernel releases the
+    GIL). ``s`` is :func:`~tddob.loop.batched.simulate_batch`'s validated setup; returns
+    each arm's (log, outcome, Arm) and the wall time of the runs."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    cfg = s.cfg
+    base: dict[int, Any] = {}  # one Dynamics per model object, copied per arm (own Data)
+    dyns = []
+    for plant in s.plist:
+        key = id(plant.robot.model)
+        if key not in base:
+            base[key] = dynamics(plant.robot, cached=True)
+        dyns.append(base[key].copy())
+
+    def one(b: int) -> tuple[Log, dict[str, Any], Arm]:
+        plant, ctrl = s.plist[b], s.clist[b]
+        arm = Arm(plant, cfg, s.seeds[b])
+        G = None if s.G is None else (s.G[b] if s.G.ndim == 3 else s.G)
+        logbook, out = run_kernel(arm, plant, ctrl, law_of(ctrl), s.rlist[b], cfg,
+                                  s.theta0[b], s.v_init[b], G,
+                                  np.random.default_rng(s.seeds[b]), plant.robot.name,
+                                  dyn=dyns[b])
+        return logbook, out, arm
+
+    wall = time.perf_counter()
+    if s.threads == 1:
+        runs = [one(b) for b in range(s.nB)]
+    else:
+        with ThreadPoolExecutor(max_workers=s.threads) as pool:
+            runs = list(pool.map(one, range(s.nB)))
+    return runs, time.perf_counter() - wall
