@@ -224,7 +224,8 @@ def _scenario(robot_name: str, robot: Any, label: str, sensors: str, *, duration
               seed: int = 0) -> Any:
     """The headline's run: the middle of the joint ranges, M̂ = 0.5 M(q0) (the TDE
     condition holds near q0), Kp = 100, Kd = 20, a 0.1 rad quintic move over 1 s then a
-    hold, friction Fc = 0.5 N m + Fv = 0.3 N m s/rad on every joint."""
+    hold, friction Fc = 0.5 N m + Fv = 0.3 N m s/rad on every joint, one plant step per
+    instant (the default "auto" takes 4 here: the ratio would be to four ABA calls)."""
     import numpy as np
 
     from tddob.scenario import Scenario
@@ -237,6 +238,7 @@ def _scenario(robot_name: str, robot: Any, label: str, sensors: str, *, duration
         "robot": robot_name, "controller": name, "params": params, "Kp": 100.0, "Kd": 20.0,
         "mhat": Mhat.tolist(), "friction": {"Fc": 0.5, "Fv": 0.3},
         "noise": SENSORS[sensors], "T": 1e-3, "duration": duration, "seed": seed,
+        "substeps": 1,  # one plant step per instant: the ratio is to one ABA
         "reference": {"kind": "quintic", "q_start": q0.tolist(),
                       "q_goal": (q0 + 0.1).tolist(), "move_time": min(1.0, duration)}})
 

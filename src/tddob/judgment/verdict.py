@@ -233,6 +233,11 @@ def envelope_verdict(t: Any, e: Any, de: Any = None, *, start: int = 0,
     return Verdict("settling", **common)
 
 
+#: the last predictions: (model id, spec, plant, q, law id) -> (model, law, answer)
+_PREDICTIONS: dict[Any, Any] = {}
+_PREDICTIONS_MAX = 64
+
+
 def predict(robot: Robot, controller: dict[str, Any], plant: dict[str, Any],
             q: Any, controller_object: Any = None) -> tuple[dict[str, Any] | None, str]:
     """The analysis' prediction for a run (controller and plant as in a Result's metadata).
@@ -241,11 +246,32 @@ def predict(robot: Robot, controller: dict[str, Any], plant: dict[str, Any],
     :func:`tddob.controllers.register`) is linearised from its own LinearLaw when
     ``controller_object`` (the controller that ran) carries one.
 
+    The answer is remembered for the same model object, spec, plant, q and law (the
+    linearisation is about 1.5 ms of a run's fixed cost; sweeps, repeats and the batch's
+    arms ask the same question again); each call gets its own copy.
+
     Returns:
         (prediction or None, note). The prediction is ``Linearization.summary()`` of the
         controller with ``robot`` linearised at ``q`` (gravity linearised, viscous friction
         from the plant's friction); None with the reason when the analysis does not apply.
     """
+    import copy
+
+    law = getattr(controller_object, "law", None)
+    key = (id(robot.model), repr(controller), repr(plant),
+           np.asarray(q, dtype=float).tobytes(), id(law))
+    hit = _PREDICTIONS.get(key)
+    if hit is not None and hit[0] is robot.model and hit[1] is law:
+        return copy.deepcopy(hit[2])
+    answer = _predict(robot, controller, plant, q, controller_object)
+    if len(_PREDICTIONS) >= _PREDICTIONS_MAX:
+        _PREDICTIONS.pop(next(iter(_PREDICTIONS)))
+    _PREDICTIONS[key] = (robot.model, law, copy.deepcopy(answer))
+    return answer
+
+
+def _predict(robot: Robot, controller: dict[str, Any], plant: dict[str, Any],
+             q: Any, controller_object: Any = None) -> tuple[dict[str, Any] | None, str]:
     from tddob.analysis.loops import LOOP_CONTROLLERS, LinearPlant, LoopSpec, linearize
     from tddob.errors import TddobError
 

@@ -16,6 +16,7 @@ and why, is ``Result.metadata["step"]``. An explicit integer is used as given
 
 from __future__ import annotations
 
+import copy
 import math
 from typing import Any
 
@@ -49,15 +50,53 @@ def resolve_substeps(substeps: Any, plant: Any, controllers: list[Any], T: float
         controllers: the controllers whose loops must be accurate (one, or a batch's).
         qs: the joint coordinates to linearise at (the start, the final reference).
         max_substeps: the most the run's step budget allows.
-    """
-    from tddob.analysis.integrators import StepChoice, choose_substeps, plant_substeps
-    from tddob.analysis.loops import LinearPlant
-    from tddob.analysis.spec import spec_from
 
+    The answer is remembered for the same model object, plant, controller specs (and laws),
+    T, integrator and configurations; each call gets its own copy of the dict.
+    """
     if not (isinstance(substeps, str) and substeps == AUTO):
         if isinstance(substeps, str):
             raise ConfigError(f"substeps: expected an integer >= 1 or 'auto', got {substeps!r}")
         return substeps, {}  # validated (and described) by configure
+    key = _cache_key(plant, controllers, T, integrator, qs, max_substeps)
+    hit = _CHOICES.get(key[0])
+    if hit is not None and all(a is b for a, b in zip(hit[0], key[1], strict=True)):
+        return hit[1], copy.deepcopy(hit[2])
+    n, step = _resolve(plant, controllers, T, integrator, qs, max_substeps=max_substeps)
+    if len(_CHOICES) >= 64:
+        _CHOICES.pop(next(iter(_CHOICES)))
+    _CHOICES[key[0]] = (key[1], n, copy.deepcopy(step))
+    return n, step
+
+
+#: the last choices: key -> (the objects the key's ids name, substeps, the step dict)
+_CHOICES: dict[Any, Any] = {}
+
+
+def _cache_key(plant: Any, controllers: list[Any], T: float, integrator: str,
+               qs: list[np.ndarray], max_substeps: int | None) -> tuple[Any, tuple[Any, ...]]:
+    """The question resolve_substeps answers, as a hashable key (the model's and the laws'
+    ids, kept alive beside it: a step analysis costs ~15 ms of a run's fixed cost, and
+    sweeps, repeats and a batch's arms ask it again), and the objects those ids name."""
+    held: list[Any] = [plant.robot.model]
+    specs = []
+    for c in controllers:
+        spec: Any = getattr(c, "spec", None)
+        d = spec.to_dict() if hasattr(spec, "to_dict") else None
+        law = getattr(c, "law", None)
+        held += [law, c if d is None else None]
+        specs.append((repr(d), id(law), id(c) if d is None else 0))
+    key = (id(plant.robot.model), repr(plant.describe()), tuple(specs), float(T), integrator,
+           b"".join(np.asarray(q, dtype=float).tobytes() for q in qs), max_substeps)
+    return key, tuple(held)
+
+
+def _resolve(plant: Any, controllers: list[Any], T: float, integrator: str,
+             qs: list[np.ndarray], *, max_substeps: int | None) -> tuple[int, dict[str, Any]]:
+    from tddob.analysis.integrators import StepChoice, choose_substeps, plant_substeps
+    from tddob.analysis.loops import LinearPlant
+    from tddob.analysis.spec import spec_from
+
     robot = plant.robot
     try:
         b = _viscous(plant)
