@@ -60,6 +60,8 @@ def unsupported(plant: Any, law: Any) -> str:
         return why
     if law is None:
         return "the controller has no one-arm LinearLaw (controller.law)"
+    if len(plant.robot.model.mimicking_joints):  # Pinocchio's ABA refuses them
+        return "the kernel's ABA does not take mimic joints"
     iface = getattr(plant, "interface", None)
     if iface is not None and iface.active:  # the drive's rules (plant.Interface)
         return ("the kernel does not model the plant's interface (torque-rate limit, "
