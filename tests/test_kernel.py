@@ -4,6 +4,7 @@ cannot run ``loop="kernel"`` refuses with one line while ``loop="auto"`` falls b
 
 from __future__ import annotations
 
+import os
 from typing import Any
 
 import numpy as np
@@ -22,6 +23,13 @@ from test_loop import LAWS, MHAT, PID, PLANTS, Q0, QF, PIDSpec, T, assert_same
 
 EXT, WHY = _kernel.load()
 needs_kernel = pytest.mark.skipif(EXT is None, reason=f"kernel not available: {WHY}")
+
+
+@pytest.mark.skipif(not os.environ.get("CI"), reason="CI only: a fresh clone with gcc")
+def test_ci_builds_the_kernel() -> None:
+    """On CI (a fresh clone, gcc, `python3 run.py test`) the install built the kernel: the
+    equality tests below must not pass by being skipped."""
+    assert EXT is not None, WHY
 
 
 @needs_kernel

@@ -52,14 +52,14 @@ def _ext() -> tuple[Any, str]:
 
 def unsupported(plant: Any, law: Any) -> str:
     """'' when the kernel can run this plant and law, else the one-line reason."""
+    if law is None:
+        return "the controller has no one-arm LinearLaw (controller.law)"
     ext, why = _ext()
     if ext is None:
-        if not _SAID:
+        if not _SAID:  # said once per process
             _SAID.append(why)
             log.warning("tddob: %s; running the Python loops", why)
         return why
-    if law is None:
-        return "the controller has no one-arm LinearLaw (controller.law)"
     if len(plant.robot.model.mimicking_joints):  # Pinocchio's ABA refuses them
         return "the kernel's ABA does not take mimic joints"
     iface = getattr(plant, "interface", None)
