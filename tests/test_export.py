@@ -325,5 +325,5 @@ def test_cli_json_and_scenario_file(tmp_path: Path, capsys: pytest.CaptureFixtur
         in capsys.readouterr().err
     code = main(["export", "--scenario", str(tmp_path / "none.json"), "--out",
                  str(tmp_path / "q")])
-    assert code == 2 and "cannot read" in capsys.readouterr().err
+    assert code == 2 and "no such scenario file" in capsys.readouterr().err
     assert not (tmp_path / "q").exists()
