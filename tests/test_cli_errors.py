@@ -38,6 +38,7 @@ def subcommands() -> list[str]:
 REQUIRED = {"simulate": ["two_link", "--out", "{tmp}/o"], "viz": ["two_link", "--out",
                                                                  "{tmp}/o.html"],
             "inspect": ["two_link"], "export": ["two_link", "--out", "{tmp}/x"],
+            "robust": ["two_link"],
             "edit-urdf": ["two_link", "--scale", "2", "--out", "{tmp}/e.urdf"]}
 
 
@@ -201,6 +202,18 @@ CASES: list[Case] = [
       "--T", "1e-300"),
     c("viz-out-exists", "--force", "viz", "two_link", "--out", "{tmp}/exists.html"),
     c("viz-nested-metadata", "nested.npz", "viz", "{tmp}/nested.npz", "--out", "{tmp}/n.html"),
+    # robust
+    c("robust-n-zero", "n: expected an integer >= 1, got 0", "robust", "two_link", "--n", "0"),
+    c("robust-vary-text", "--vary Fv: expected numbers LO:HI or VALUE, got 'a:b'", "robust",
+      "two_link", "--vary", "Fv=a:b"),
+    c("robust-vary-unknown", "vary: unknown parameter 'paylod'", "robust", "two_link",
+      "--vary", "paylod=0:1"),
+    c("robust-T-nan", "T: expected a finite number > 0, got nan", "robust", "two_link",
+      "--T", "nan", "--n", "2"),
+    c("robust-tau-limit", "--tau-limit: expected 'none' or 'urdf', got 'x'", "robust",
+      "two_link", "--tau-limit", "x"),
+    c("robust-payload-link", "payload_link: unknown frame 'nope'", "robust", "two_link",
+      "--payload-link", "nope"),
 ]
 
 

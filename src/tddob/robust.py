@@ -259,7 +259,9 @@ class RobustResult:
         pred_rho, pred_growth: (n,) the analysis' largest rho and its growth [1/s].
         verdicts: (n,) the simulated verdict kinds (empty when not simulated).
         rates: (n,) the verdicts' envelope rates [1/s].
-        summary: JSON-ready numbers (:meth:`to_dict`).
+        summary: JSON-ready numbers (:meth:`to_dict`): ``worst`` is the draw of the
+            largest predicted rho, ``worst_simulated`` the run that diverged or grew
+            fastest.
     """
 
     columns: list[str]
@@ -506,6 +508,13 @@ def robust(robot: str, *, controller: str = "stddob:K=2,D=10", vary: Any = (),
     summary["worst"] = {"index": w, "pred_rho": float(rho[w]), "pred_growth": float(growth[w]),
                         "parameters": draws[w],
                         **({"verdict": verdicts[w], "rate": float(rates[w])} if simulate else {})}
+    if simulate and np.any(np.isfinite(rates)):
+        order = [k in ("diverged",) for k in verdicts]  # a diverged run is the worst
+        ws = int(np.argmax(np.where(order, np.inf, np.where(np.isfinite(rates), rates,
+                                                             -np.inf))))
+        summary["worst_simulated"] = {"index": ws, "verdict": verdicts[ws],
+                                      "rate": float(rates[ws]), "pred_rho": float(rho[ws]),
+                                      "parameters": draws[ws]}
     sens = sensitivity(X, cols, growth) if cols else []
     summary["sensitivity"] = sens
     fail = (np.array([k in UNSTABLE_KINDS for k in verdicts]) if simulate else pred_bad)
