@@ -96,6 +96,21 @@ class LinearLaw:
         """True when an output beyond tau_cmd reads the applied torque (F != 0)."""
         return bool(np.any(self.F))
 
+    def fingerprint(self) -> str:
+        """A digest of everything the law is (matrices, initial state, acceleration input,
+        ideal gain, limit, T): equal laws give equal fingerprints (a cache key)."""
+        import hashlib
+
+        h = hashlib.sha1(repr((self.nv, self.T, self.states, self.outputs, self.acceleration,
+                               self.name)).encode())
+        for arr in (self.A, self.B, self.E, self.C, self.D, self.F, self.X0,
+                    self.ideal_gain, self.tau_limit):
+            if arr is not None:
+                a = np.ascontiguousarray(arr, dtype=float)
+                h.update(repr(a.shape).encode())
+                h.update(a.tobytes())
+        return h.hexdigest()
+
     def output_gain(self) -> np.ndarray:
         """[C D F] (..., ny, nx + 7nv): outputs from the stacked [x; u; tau]."""
         return np.concatenate((self.C, self.D, self.F), axis=-1)

@@ -233,7 +233,8 @@ def envelope_verdict(t: Any, e: Any, de: Any = None, *, start: int = 0,
     return Verdict("settling", **common)
 
 
-#: the last predictions: (model id, spec, plant, q, law id) -> (model, law, answer)
+#: the last predictions: (model id, spec, plant, q, the law's fingerprint or the controller's
+#: id) -> (model, controller, answer)
 _PREDICTIONS: dict[Any, Any] = {}
 _PREDICTIONS_MAX = 64
 
@@ -246,7 +247,7 @@ def predict(robot: Robot, controller: dict[str, Any], plant: dict[str, Any],
     :func:`tddob.controllers.register`) is linearised from its own LinearLaw when
     ``controller_object`` (the controller that ran) carries one.
 
-    The answer is remembered for the same model object, spec, plant, q and law (the
+    The answer is remembered for the same model object, spec, plant, q and law content (the
     linearisation is about 1.5 ms of a run's fixed cost; sweeps, repeats and the batch's
     arms ask the same question again); each call gets its own copy.
 
@@ -258,15 +259,18 @@ def predict(robot: Robot, controller: dict[str, Any], plant: dict[str, Any],
     import copy
 
     law = getattr(controller_object, "law", None)
+    fingerprint = getattr(law, "fingerprint", None)
     key = (id(robot.model), repr(controller), repr(plant),
-           np.asarray(q, dtype=float).tobytes(), id(law))
+           np.asarray(q, dtype=float).tobytes(),
+           fingerprint() if callable(fingerprint) else id(controller_object))
     hit = _PREDICTIONS.get(key)
-    if hit is not None and hit[0] is robot.model and hit[1] is law:
+    if hit is not None and hit[0] is robot.model and (callable(fingerprint)
+                                                      or hit[1] is controller_object):
         return copy.deepcopy(hit[2])
     answer = _predict(robot, controller, plant, q, controller_object)
     if len(_PREDICTIONS) >= _PREDICTIONS_MAX:
         _PREDICTIONS.pop(next(iter(_PREDICTIONS)))
-    _PREDICTIONS[key] = (robot.model, law, copy.deepcopy(answer))
+    _PREDICTIONS[key] = (robot.model, controller_object, copy.deepcopy(answer))
     return answer
 
 

@@ -60,7 +60,8 @@ def resolve_substeps(substeps: Any, plant: Any, controllers: list[Any], T: float
         return substeps, {}  # validated (and described) by configure
     key = _cache_key(plant, controllers, T, integrator, qs, max_substeps)
     hit = _CHOICES.get(key[0])
-    if hit is not None and all(a is b for a, b in zip(hit[0], key[1], strict=True)):
+    if hit is not None and len(hit[0]) == len(key[1]) and all(
+            a is b for a, b in zip(hit[0], key[1], strict=True)):
         return hit[1], copy.deepcopy(hit[2])
     n, step = _resolve(plant, controllers, T, integrator, qs, max_substeps=max_substeps)
     if len(_CHOICES) >= 64:
@@ -75,17 +76,21 @@ _CHOICES: dict[Any, Any] = {}
 
 def _cache_key(plant: Any, controllers: list[Any], T: float, integrator: str,
                qs: list[np.ndarray], max_substeps: int | None) -> tuple[Any, tuple[Any, ...]]:
-    """The question resolve_substeps answers, as a hashable key (the model's and the laws'
-    ids, kept alive beside it: a step analysis costs ~15 ms of a run's fixed cost, and
-    sweeps, repeats and a batch's arms ask it again), and the objects those ids name."""
+    """The question resolve_substeps answers, as a hashable key (the model's id, the plant,
+    each controller's spec and its law's fingerprint: a step analysis costs ~15 ms of a
+    run's fixed cost, and sweeps, repeats and a batch's arms ask it again), and the objects
+    whose ids it holds (kept alive beside it, so an id is never reused)."""
     held: list[Any] = [plant.robot.model]
     specs = []
     for c in controllers:
         spec: Any = getattr(c, "spec", None)
         d = spec.to_dict() if hasattr(spec, "to_dict") else None
-        law = getattr(c, "law", None)
-        held += [law, c if d is None else None]
-        specs.append((repr(d), id(law), id(c) if d is None else 0))
+        fingerprint = getattr(getattr(c, "law", None), "fingerprint", None)
+        if callable(fingerprint):  # the law's content: new controllers of one law hit
+            specs.append((repr(d), fingerprint(), 0))
+        else:  # no law: the controller object itself (kept alive beside the key)
+            held.append(c)
+            specs.append((repr(d), "", id(c)))
     key = (id(plant.robot.model), repr(plant.describe()), tuple(specs), float(T), integrator,
            b"".join(np.asarray(q, dtype=float).tobytes() for q in qs), max_substeps)
     return key, tuple(held)
