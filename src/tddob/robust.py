@@ -197,18 +197,29 @@ def _setup(job: dict[str, Any]) -> tuple[Any, Any, np.ndarray, Any]:
     return robot, job["controller"], Mhat0, job["params"]
 
 
-def _predict_one(job: dict[str, Any], d: dict[str, float]) -> tuple[float, float]:
+#: configurations on the segment from start to goal the path prediction also checks
+PATH_POINTS = 5
+
+
+def _predict_one(job: dict[str, Any], d: dict[str, float]) -> tuple[float, float, float]:
+    """(rho, growth) at the start and the goal, and the largest rho on the straight
+    segment between them (``PATH_POINTS`` configurations, ends included)."""
     from tddob.analysis import LinearPlant, LoopSpec
     from tddob.analysis.uncertain import predict_rho
 
     robot, name, Mhat0, params = _setup(job)
     true = _true_robot(robot, d, job["payload_link"])
     start, goal = _pose(robot, d, job)
-    plants = [LinearPlant.from_robot(true, q, viscous=d.get("Fv", 0.0), gravity="linearised")
-              for q in (start, goal)]
+
+    def lin(q: np.ndarray) -> Any:
+        return LinearPlant.from_robot(true, q, viscous=d.get("Fv", 0.0), gravity="linearised")
+
     spec = LoopSpec(name, d.get("alpha", 1.0) * Mhat0, job["T"], Kp=job["Kp"], Kd=job["Kd"],
                     njoints=robot.nv, **params)
-    return predict_rho(spec, plants)
+    rho, growth = predict_rho(spec, [lin(start), lin(goal)])
+    mid = [start + s * (goal - start) for s in np.linspace(0, 1, PATH_POINTS)[1:-1]]
+    rho_path = max(rho, predict_rho(spec, [lin(q) for q in mid])[0]) if mid else rho
+    return rho, growth, rho_path
 
 
 def _run_chunk(job: dict[str, Any], draws: list[dict[str, float]], seeds: list[int]
@@ -306,7 +317,8 @@ class RobustResult:
                      f"{pp['p_unstable']:.3g} [{pp['interval'][0]:.3g}, {pp['interval'][1]:.3g}]"
                      f" (growth > {pp['detectable_growth_per_s']:.3g} 1/s, what a "
                      f"{s['duration']:g} s run's verdict sees; rho >= 1: "
-                     f"{pp['p_rho_ge_1']:.3g})")
+                     f"{pp['p_rho_ge_1']:.3g}; rho >= 1 somewhere on the straight path "
+                     f"start-goal: {pp['p_unstable_on_path']:.3g})")
         if s.get("simulated"):
             sm = s["simulated"]
             lines.append(f"  simulated: p_unstable = {s['p_unstable']:.3g} "
@@ -320,9 +332,12 @@ class RobustResult:
                      f"(growth {w['pred_growth']:+.3g} 1/s)"
                      + (f", simulated {w['verdict']}" if w.get("verdict") else "")
                      + f"; {_fmt_draw(w['parameters'])}")
-        for r in s["sensitivity"][:4]:
-            lines.append(f"  drives failure: {r['parameter']} (Spearman {r['spearman']:+.2f} "
+        for r in s["sensitivity"][:3]:
+            lines.append(f"  drives the growth: {r['parameter']} (Spearman {r['spearman']:+.2f} "
                          "with the predicted growth)")
+        for r in s.get("sensitivity_simulated", [])[:3]:
+            lines.append(f"  drives failure: {r['parameter']} (Spearman {r['spearman']:+.2f} "
+                         "with the runs' rates, diverged runs ranked last)")
         b = s.get("boundary")
         if b:
             side = ">" if b["fails_above"] else "<"
@@ -353,7 +368,8 @@ class RobustResult:
         ax.set_ylabel("P(unstable) with 95 % interval")
         ax.set_title(f"(a) {s['controller']} on {s['robot']}, {s['n']} plants", fontsize=9)
         ax = axes[0, 1]
-        top = [r["parameter"] for r in s["sensitivity"][:2]]
+        top = [r["parameter"] for r in (s.get("sensitivity_simulated")
+                                        or s["sensitivity"])[:2]]
         if len(top) < 2:
             top = (top + [c for c in self.columns if c not in top])[:2]
         bad = self.sim_unstable if self.verdicts else self.pred_unstable
@@ -455,8 +471,8 @@ def robust(robot: str, *, controller: str = "stddob:K=2,D=10", vary: Any = (),
            "goal": None if goal is None else np.asarray(goal, dtype=float).tolist(),
            "tau_limit": tau_limit, "duration": float(duration), "substeps": int(substeps)}
     draws = [_draw_dict(cols, row) for row in X]
-    pred = np.array([_predict_one(job, d) for d in draws]).reshape(-1, 2)
-    rho, growth = pred[:, 0], pred[:, 1]
+    pred = np.array([_predict_one(job, d) for d in draws]).reshape(-1, 3)
+    rho, growth, rho_path = pred[:, 0], pred[:, 1], pred[:, 2]
     verdicts: list[str] = []
     rates = np.full(len(draws), math.nan)
     if simulate:
@@ -481,6 +497,7 @@ def robust(robot: str, *, controller: str = "stddob:K=2,D=10", vary: Any = (),
     pred_bad = growth > seen
     kp = int(pred_bad.sum())
     k_any = int(np.sum(rho >= 1.0))
+    k_path = int(np.sum(rho_path >= 1.0))
     summary: dict[str, Any] = {
         "robot": robot, "controller": controller, "n": len(draws), "seed": seed,
         "method": method, "vary": [f"{v.name}={v.lo:g}:{v.hi:g}" for v in items],
@@ -491,7 +508,10 @@ def robust(robot: str, *, controller: str = "stddob:K=2,D=10", vary: Any = (),
                       "count": kp, "detectable_growth_per_s": seen,
                       "p_rho_ge_1": k_any / len(draws),
                       "rho_ge_1_interval": list(interval(k_any, len(draws),
-                                                         method=interval_method))}}
+                                                         method=interval_method)),
+                      "p_unstable_on_path": k_path / len(draws),
+                      "on_path_interval": list(interval(k_path, len(draws),
+                                                        method=interval_method))}}
     if simulate:
         bad = np.array([k in UNSTABLE_KINDS for k in verdicts])
         k = int(bad.sum())
@@ -517,6 +537,14 @@ def robust(robot: str, *, controller: str = "stddob:K=2,D=10", vary: Any = (),
                                       "parameters": draws[ws]}
     sens = sensitivity(X, cols, growth) if cols else []
     summary["sensitivity"] = sens
+    if simulate and cols:  # what drives the runs' failures: rank with the runs' rates
+        r_sim = np.where([k == "diverged" for k in verdicts], np.inf, rates)
+        top = np.nanmax(np.where(np.isfinite(r_sim), r_sim, np.nan)) if np.any(
+            np.isfinite(r_sim)) else 0.0
+        r_sim = np.where(np.isinf(r_sim), top + 1.0, r_sim)
+        summary["sensitivity_simulated"] = sensitivity(X, cols, r_sim)
+        if summary["sensitivity_simulated"]:
+            sens = summary["sensitivity_simulated"]
     fail = (np.array([k in UNSTABLE_KINDS for k in verdicts]) if simulate else pred_bad)
     if sens and 0 < fail.sum() < len(fail):
         top = sens[0]["parameter"]

@@ -161,19 +161,22 @@ def markdown(d: dict[str, Any]) -> list[str]:
             "on both joints, alpha scales M̂; no torque limit, as Section V; 5 s runs judged "
             "by their verdict; predicted: the exact discrete loop of each plant at its start "
             "and goal, growing faster than a 5 s run's verdict can see):", "",
-            "| loop | predicted P(unstable) | simulated P(unstable) | agreement | verdicts | "
-            "drives the growth (Spearman) | failure boundary |", "|---|---|---|---|---|---|---|"]
+            "| loop | predicted P(unstable) | rho >= 1 on the straight path | simulated "
+            "P(unstable) | agreement | verdicts | drives failure (Spearman with the runs' "
+            "rates) | failure boundary |", "|---|---|---|---|---|---|---|---|"]
     for r in d["monte_carlo"]:
         pp = r["predicted"]
         kinds = ", ".join(f"{k} {v['count']}" for k, v in r["simulated"]["kinds"].items()
                           if v["count"])
-        drv = ", ".join(f"{x['parameter']} ({x['spearman']:+.2f})" for x in r["sensitivity"][:2])
+        drv = ", ".join(f"{x['parameter']} ({x['spearman']:+.2f})"
+                        for x in (r.get("sensitivity_simulated") or r["sensitivity"])[:2])
         b = r.get("boundary")
         bd = ("–" if not b else f"{b['parameter']} {'>' if b['fails_above'] else '<'} "
               f"{b['value']:.3g} ({100 * b['accuracy']:.0f} %)")
         out.append(
             f"| {r['controller']} | {pp['p_unstable']:.3f} [{pp['interval'][0]:.3f}, "
-            f"{pp['interval'][1]:.3f}] | {r['p_unstable']:.3f} [{r['p_unstable_interval'][0]:.3f}, "
+            f"{pp['interval'][1]:.3f}] | {pp['p_unstable_on_path']:.3f} | "
+            f"{r['p_unstable']:.3f} [{r['p_unstable_interval'][0]:.3f}, "
             f"{r['p_unstable_interval'][1]:.3f}] | {100 * r['simulated']['agreement']:.0f} % | "
             f"{kinds} | {drv or '–'} | {bd} |")
     out += ["", f"**Workspace** ({d['workspace'][0]['n_poses']} poses within the joint "
