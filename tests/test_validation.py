@@ -30,7 +30,15 @@ from tddob.errors import ReferenceLimitError, TddobError, UnknownNameError
 from tddob.loop import simulate
 from tddob.model import inertia
 from tddob.model.robot import Payload, Robot
-from tddob.plant import Friction, Plant, Sensors, SinusoidDisturbance, StepDisturbance, Stribeck
+from tddob.plant import (
+    Friction,
+    Interface,
+    Plant,
+    Sensors,
+    SinusoidDisturbance,
+    StepDisturbance,
+    Stribeck,
+)
 from tddob.references import Quintic, Sinusoid, Step, Trapezoidal, WaypointSpline
 from tddob.result import Result
 
@@ -353,6 +361,14 @@ add("plant-tau-limit-zero", "tau_limit", lambda: Plant(robot(), tau_limit=[1.0, 
 add("plant-tau-limit-nan", "tau_limit", lambda: Plant(robot(), tau_limit=NAN), "Plant")
 add("plant-tau-limit-name", "tau_limit", lambda: Plant(robot(), tau_limit="urfd"), "Plant")
 add("plant-tau-limit-shape", "tau_limit", lambda: Plant(robot(), tau_limit=[1, 2, 3]), "Plant")
+add("interface-rate-zero", "tau_rate_limit", lambda: Interface(tau_rate_limit=0.0), "Interface")
+add("interface-rate-nan", "tau_rate_limit", lambda: Interface(tau_rate_limit=NAN), "Interface")
+add("interface-gravity-text", "drive_gravity", lambda: Interface(drive_gravity="yes"),  # type: ignore
+    "Interface")
+add("interface-jitter-neg", "jitter", lambda: Interface(jitter=-1e-3), "Interface")
+add("interface-missed-one", "missed_cycles", lambda: Interface(missed_cycles=1.0), "Interface")
+add("interface-nv", "tau_rate_limit",
+    lambda: Plant(robot(), interface=Interface(tau_rate_limit=[1.0, 2.0, 3.0])), "Interface")
 add("plant-disturbance-type", "disturbance", lambda: Plant(robot(), disturbance=3.0), "Plant")
 add("plant-disturbance-shape", "disturbance",
     lambda: Plant(robot(), disturbance=StepDisturbance([1.0, 2.0, 3.0])), "Plant")
