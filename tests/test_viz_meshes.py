@@ -146,3 +146,13 @@ def test_cli_viz_refuses_a_symlinked_mesh_in_one_line(tree: Path) -> None:
     assert r.returncode == 2, r.stderr
     assert len(r.stderr.strip().splitlines()) == 1 and "link.stl" in r.stderr
     assert not out.exists()
+
+
+def test_a_mesh_outside_the_folders_is_named_by_its_whole_path(tmp_path) -> None:
+    from tddob.errors import MeshPathError
+    from tddob.viz._geometry import _allowed_mesh
+
+    far = str(tmp_path / ("a_long_folder_name_" * 8) / "meshes" / "link.stl")
+    with pytest.raises(MeshPathError) as e:
+        _allowed_mesh(far, (str(tmp_path / "robot"),), "arm.urdf")
+    assert repr(far) in str(e.value) and "..." not in str(e.value)

@@ -155,8 +155,10 @@ def _allowed_mesh(path: str, roots: tuple[str, ...], label: str) -> str:
     """``path`` with symlinks resolved, refused unless it lies inside one of ``roots``."""
     real = os.path.realpath(path)
     if not _inside_any(real, roots):
-        raise MeshPathError(f"{label}: mesh {path!r:.120} lies outside the URDF's folder and "
-                            "the package dirs (symlinks followed)")
+        from tddob.model.urdf_check import PATH_CHARS, _short
+
+        raise MeshPathError(f"{label}: mesh {_short(path, PATH_CHARS)} lies outside the URDF's "
+                            "folder and the package dirs (symlinks followed)")
     return real
 
 
@@ -168,7 +170,7 @@ def _rooted_resolver(path: str, roots: tuple[str, ...]) -> Any:
         def absolute(self, name: str) -> Any:  # every get() goes through this
             real = os.path.realpath(os.path.join(self.parent, str(name).strip()))
             if not _inside_any(real, roots):
-                raise ValueError(f"{name!r:.120} lies outside the robot's folders")
+                raise ValueError(f"{str(name)[:4096]!r} lies outside the robot's folders")
             return Path(real)
 
         def namespaced(self, namespace: str) -> Any:
