@@ -68,7 +68,7 @@ def test_batch_equals_single_runs(two_link, accel):
         # the batch shares one plant step (the most any arm needs): the single run takes it
         single = simulate(plants[b], c, REFS[b], T=T, duration=0.4, q0=Q0, seed=SEEDS[b],
                           substeps=br[b].metadata["substeps"])
-        assert single.success
+        assert single.diverged_at is None
         assert_same(single, br[b])
         assert br[b].metadata["seed"] == SEEDS[b] and br[b].metadata["batch"]["index"] == b
 
@@ -104,7 +104,7 @@ def test_divergence_is_per_arm(two_link):
                 build("stddob", nv=2, Mhat=MHAT * 0.8, T=T, Kp=100.0, Kd=20.0)]
 
     br = simulate_batch(plant, make(), ref, T=T, duration=0.5, q0=Q0, seeds=[0, 0, 0])
-    assert br.success.tolist() == [True, False, True]
+    assert [r.diverged_at is None for r in br.results] == [True, False, True]
     assert "diverged at t =" in br[1].message and br[1].diverged_at is not None
     assert len(br[1]) < len(br[0]) == 501
     for b, c in enumerate(make()):

@@ -95,8 +95,8 @@ def assert_clean(res: Result, *, skip: tuple[str, ...] = ()) -> None:
             assert arr.shape[0] == len(res)
     if res.success:
         assert res.diverged_at is None
-    else:
-        assert res.diverged_at is not None and math.isfinite(res.diverged_at)
+    if res.diverged_at is not None:  # (a completed loop that misbehaves is no success)
+        assert not res.success and math.isfinite(res.diverged_at)
         assert f"diverged at t = {res.diverged_at:.6g} s" in res.message
         assert "\n" not in res.message
         if len(res):
@@ -244,7 +244,7 @@ def test_a_stable_run_is_not_reported_as_diverged(robot: Robot, mhat: np.ndarray
     res = simulate(Unlimited(robot, friction=Friction.paper()),
                    controller("stddob", robot, mhat, Kd=40.0), Step(QD), T=T, duration=0.5,
                    q0=Q0)
-    assert res.success and res.diverged_at is None and res.message.startswith("completed")
+    assert res.diverged_at is None and res.message.startswith("completed")
     assert len(res) == 501
 
 
@@ -316,7 +316,7 @@ def test_batched_rollout_reports_divergence_per_arm(robot: Robot, mhat: np.ndarr
     """Arms that diverge stop at their own time (equal to simulate's); the others go on."""
     for (n, kd), (res, alone) in zip(BATCH_SPECS, _batch_and_alone(robot, mhat), strict=True):
         assert_clean(res)
-        assert res.success == alone.success == (kd < 100), (n, kd)
+        assert (res.diverged_at is None) == (alone.diverged_at is None) == (kd < 100), (n, kd)
         assert res.diverged_at == alone.diverged_at, (n, kd)
         assert res.message == alone.message, (n, kd)
 

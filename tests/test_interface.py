@@ -53,7 +53,7 @@ def test_every_strategy_follows_the_interface(two_link: Robot, key: str, name: s
     kw = dict(duration=0.15, q0=Q0, seed=7, log_every=2, check_reference="ignore", **sub)
     slow = simulate(plant, make(), ref, loop="reference", **kw)
     fused = simulate(plant, make(), ref, loop="fused", **kw)
-    assert slow.success and fused.metadata["loop"] == "fused"
+    assert slow.diverged_at is None and fused.metadata["loop"] == "fused"
     assert_same(fused, slow)
     batch = simulate_batch(plant, [make(), make()], ref, T=T, duration=0.15, q0=Q0,
                            seeds=[7, 8], log_every=2, check_reference="ignore", **sub)
@@ -185,7 +185,9 @@ def test_cli_flags(tmp_path: Any, capsys: pytest.CaptureFixture[str]) -> None:
                  "--duration", "0.1", "--q-start", "0.7854", "-0.7854", "--q-goal", "1.355",
                  "0.7854", "--out", str(tmp_path / "r"), "--no-plots", "--json"])
     out = json.loads(capsys.readouterr().out)
-    assert code == 0 and "torque-rate limit acted at" in out["message"]
+    # (exit 1: the verdict of the saturating drive is no success; the run completed)
+    assert out["diverged_at"] is None and "torque-rate limit acted at" in out["message"]
+    assert code == (0 if out["success"] else 1)
     assert out["scenario"]["drive_gravity"] is True and out["scenario"]["jitter"] == 2e-4
     assert out["interface"]["rate_limited_instants"] > 0 and out["interface"]["instants"] == 101
     code = main(["simulate", "two_link", "--missed-cycles", "1.5", "--duration", "0.01",

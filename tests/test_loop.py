@@ -83,7 +83,7 @@ def test_the_three_strategies_agree(two_link: Robot, name: str, params: dict, mh
     fused = simulate(plant, make(), ref, loop="fused", **kw)
     slow = simulate(plant, make(), ref, loop="reference", **kw)
     assert (fused.metadata["loop"], slow.metadata["loop"]) == ("fused", "reference")
-    assert slow.success and len(slow) == 151
+    assert slow.diverged_at is None and len(slow) == 151  # completed (success: the verdict too)
     # the position estimator's second difference over T^2 amplifies rounding by 1e6
     tol = 1e-9 if params.get("estimator") == "position" else 1e-12
     assert_same(fused, slow, tol)

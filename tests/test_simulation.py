@@ -339,7 +339,7 @@ def test_cli_simulate_writes_outputs(tmp_path):
 def test_progress_bar_runs(two_link, capsys):
     res = simulate(Plant(two_link), Zero(2), Step(PAPER_QD), T=1e-3, duration=0.05,
                    q0=PAPER_Q0, v0=[0, 0], progress=True)
-    assert res.success and "simulate two_link" in capsys.readouterr().err
+    assert res.diverged_at is None and "simulate two_link" in capsys.readouterr().err
 
 
 def test_bad_controller_output_is_refused(two_link):
@@ -376,7 +376,7 @@ def test_fused_loop_equals_generic_loop(two_link, monkeypatch, name, params, pla
     # same outcome and message (which names a growing loop since the verdict: two of
     # these STD DOB loops are unstable, as the analysis predicts)
     assert (a.success, a.message, len(a)) == (b.success, b.message, len(b))
-    assert (a.success, len(a)) == (True, 201) and a.message.startswith("completed")
+    assert (a.diverged_at, len(a)) == (None, 201) and a.message.startswith("completed")
     assert a.verdict.kind == b.verdict.kind
     for f in ("t", "q", "theta", "v", "a", "tau_cmd", "tau_applied", "q_ref", "v_ref", "a_ref",
               "friction", "disturbance", "d_hat"):
@@ -462,7 +462,7 @@ def test_fused_loop_with_substeps_and_td_dob_equals_generic(two_link, monkeypatc
     mhat = SAFE if params.get("accel") == "sensor" else MHAT
     a, b = _sim_both(monkeypatch, Plant(two_link, **plant_kw), name, params,
                      substeps=substeps, mhat=mhat)
-    assert a.success and len(a) == 201
+    assert a.diverged_at is None and len(a) == 201
     _assert_same(a, b)
 
 

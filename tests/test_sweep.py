@@ -40,11 +40,13 @@ ROOT = Path(__file__).resolve().parents[1]
 # torque limits off: the diverging cases need an unbounded torque (with the URDF's
 # 1000 N m they saturate instead of diverging within 0.3 s)
 BASE = {"robot": "two_link", "controller": "stddob", "D": 9.0, "friction": "paper",
-        "reference": "paper", "duration": 0.3, "tau_limit": "none"}
+        "reference": "paper", "duration": 3.0, "tau_limit": "none"}
 
 
 def _tiny_sweep(name: str = "tiny", batch_size: int = 2) -> Sweep:
-    """6 cases: noisy sensors with two seeds, one diverging loop, one invalid gain."""
+    """6 cases: noisy sensors with two seeds (they settle in 3 s), K = 2 (its torque still
+    chatters at 3 s: unsettled, a linear loop ringing), one diverging loop, one invalid
+    gain, a PD."""
     cases = [
         {"K": 1.0, "T": 1e-3, "noise": {"position": 1e-4, "velocity": 1e-3}, "seed": 0},
         {"K": 1.0, "T": 1e-3, "noise": {"position": 1e-4, "velocity": 1e-3}, "seed": 1},
@@ -145,9 +147,11 @@ def test_failing_cases_are_rows_with_their_reason() -> None:
     assert by[3]["status"] == "diverged" and by[3]["diverged_at"] > 0
     assert "diverged at" in by[3]["message"] and by[3]["pred_stable"] is False
     assert by[3]["pred_growth"] > 100  # the analysis says fast: docs/analysis.md, P(-1) < 0
-    for i in (0, 1, 2, 5):
-        assert by[i]["status"] == "ok" and by[i]["pred_stable"] is True, by[i]["message"]
+    for i in (0, 1, 2, 5):  # ok: the verdict settles; K = 2 rings on (chattering)
+        assert by[i]["status"] == ("unsettled" if i == 2 else "ok"), by[i]["message"]
+        assert by[i]["pred_stable"] is True and by[i]["verdict_stable"] is True
         assert math.isfinite(by[i]["rms_error[joint1]"])
+    assert by[2]["verdict"] == "chattering" and "CHATTERING" in by[2]["message"]
     # noise seeds matter (a different measurement sequence)
     assert by[0]["rms_error[joint1]"] != by[1]["rms_error[joint1]"]
     assert by[0]["version.tddob"] and by[0]["params.K"] == 1.0
@@ -164,7 +168,7 @@ def test_batched_rollout_rows_equal_one_by_one_rows() -> None:
     one = run_batch(*args, batched=False)
     many = run_batch(*args, batched=True)
     assert [r["status"] for r in one] == [r["status"] for r in many]
-    assert {r["status"] for r in one} == {"ok", "diverged"}
+    assert {"ok", "diverged"} <= {r["status"] for r in one} <= {"ok", "unsettled", "diverged"}
     for a, b in zip(one, many, strict=True):
         assert a["diverged_at"] == b["diverged_at"] or (math.isnan(a["diverged_at"])
                                                         and math.isnan(b["diverged_at"]))
@@ -205,7 +209,8 @@ def test_serial_process_pool_and_dask_give_identical_rows(tmp_path: Path) -> Non
     before = _children()
     sw = _tiny_sweep()
     rep = run_sweep(sw, tmp_path / "serial", progress=False)
-    assert (rep.n_ok, rep.n_diverged, rep.n_error, rep.parts) == (4, 1, 1, 3)
+    assert (rep.n_ok, rep.n_unsettled, rep.n_diverged, rep.n_error, rep.parts) == (3, 1, 1, 1, 3)
+    assert rep.verdicts == {"settling": 3, "chattering": 1, "diverged": 1, "error": 1}
     serial = _comparable(read_store(tmp_path / "serial"))
     with process_executor(2) as pool:
         run_sweep(sw, tmp_path / "pool", executor=pool, progress=False)
@@ -302,7 +307,7 @@ def test_sigkill_part_way_then_restart_gives_every_case_once(tmp_path: Path) -> 
     df = read_store(store, dedupe=False)
     ids = load_sweep(cfg).ids
     assert len(df) == 16 and sorted(df["case_id"]) == sorted(ids)  # each exactly once
-    assert set(df["status"]) == {"ok"}
+    assert set(df["status"]) <= {"ok", "unsettled"}
     assert not [p for p in (store / "parts").iterdir() if p.name.startswith(".")]
     m = SweepStore(store).manifest()
     assert m["rows"] == 16 and len(m["parts"]) == 16
@@ -315,20 +320,23 @@ def test_summary_counts_agreement_from_the_rows(tmp_path: Path) -> None:
     s = summarise(tmp_path / "s", out=tmp_path / "sum")
     df = read_store(tmp_path / "s")
     sim = df[df["status"] != "error"]
-    # by hand: every simulated row has a prediction here; agreement = same verdict
-    agree = sum(bool(p) == (st == "ok") for p, st in zip(sim["pred_stable"], sim["status"],
-                                                          strict=True))
+    # by hand: every simulated row has a prediction here; agreement = the prediction
+    # against the verdict's evidence of a stable loop (verdict_stable)
+    agree = sum(bool(p) == bool(st) for p, st in zip(sim["pred_stable"], sim["verdict_stable"],
+                                                      strict=True))
     assert s.agreement["n"] == len(sim) == 5
-    assert s.agreement["rate"] == pytest.approx(agree / 5)
+    assert s.agreement["rate"] == pytest.approx(agree / 5) == 1.0
     assert s.agreement["confusion"]["pred_unstable_sim_diverged"] == 1
-    assert s.status == {"ok": 4, "diverged": 1, "error": 1}
+    assert s.status == {"ok": 3, "unsettled": 1, "diverged": 1, "error": 1}
+    assert s.agreement["by_verdict"]["chattering"] == {"n": 1, "pred_stable": 1, "agree": 1.0}
     assert s.x is not None and sum(r["n"] for r in s.table) == 6
     # the verdict of each run is a column, and the cell table counts the growing ones
     assert set(df["verdict"]) <= {"settling", "growing", "oscillating", "saturated",
-                                  "diverged", "undetermined", "error"}
+                                  "chattering", "diverged", "undetermined", "error"}
     assert (df["verdict"] == "diverged").sum() == 1 and (df["verdict"] == "error").sum() == 1
-    assert sum(r["growing"] for r in s.table) == (df["verdict"] == "growing").sum()
-    assert "growing" in s.to_markdown().splitlines()[0]
+    for kind in ("growing", "chattering", "settling", "diverged"):  # every kind counted
+        assert sum(r[kind] for r in s.table) == (df["verdict"] == kind).sum()
+        assert kind in s.to_markdown().splitlines()[0]
     for f in ("summary.md", "summary.csv", "summary.json", "stability_regions.png"):
         assert (tmp_path / "sum" / f).stat().st_size > 0
     assert json.loads((tmp_path / "sum" / "summary.json").read_text())["n_rows"] == 6

@@ -89,12 +89,13 @@ def _readme_run(D: float):
 
 
 def test_the_old_readme_example_is_growing_as_the_analysis_predicts(tmp_path):
-    """STD DOB k = 2, no damping (the README's old example): 'success' but growing; the
-    envelope rate (simulation) and the analysis' growth (eigenvalues of the linearised
-    loop, an independent computation) agree to 10 %."""
+    """STD DOB k = 2, no damping (the README's old example): completed but growing, so not
+    a success; the envelope rate (simulation) and the analysis' growth (eigenvalues of the
+    linearised loop, an independent computation) agree to 10 %."""
     res = _readme_run(0.0)
     v = res.verdict
-    assert res.success and not res.stable and v.kind == "growing"
+    assert not res.success and res.diverged_at is None and not res.stable
+    assert v.kind == "growing"
     assert "GROWING" in res.message
     assert v.predicted is not None and v.predicted["stable"] is False
     assert v.rate == pytest.approx(v.predicted["growth"], rel=0.1)
@@ -143,21 +144,24 @@ def test_a_run_over_the_urdf_velocity_limit_says_so():
     assert np.max(np.abs(res.v)) == pytest.approx(10.0 * vl["max_ratio"])
 
 
-def test_a_growing_std_dob_names_the_damping_condition_and_a_remedy_that_works():
-    """The old README run: the message names (b + D) Kd > m Kp and a damping D; the loop
-    with 1.5 x that D is stable by the eigenvalues of the linearised loop (independent of
-    the T -> 0 formula the remedy comes from)."""
+def test_a_growing_std_dob_names_its_parameters_and_a_remedy_that_works():
+    """The old README run: the message names the parameters that move the unstable
+    eigenvalue (sensitivities) and a remedy; the loop at that remedy is stable by the
+    eigenvalues of the linearised loop (linearised again, independently of the scan)."""
     import re
 
     from tddob.analysis import LinearPlant, linearize
 
     res = _readme_run(0.0)
-    assert "(b + D) Kd > m Kp" in res.message and "remedy" in res.message
-    D = float(re.search(r"e\.g\. D = ([0-9.]+)", res.message).group(1))
+    cause = res.message.split("likely cause: ")[1]
+    assert "the parameters that move its unstable eigenvalue most" in cause
+    name, value = re.search(r"remedy (Kd|Kp|D|K) = ([0-9.e+-]+) \(verified", cause).groups()
     robot = tddob.Robot.from_name("two_link")
+    kw = {"Kp": 80.0, "Kd": 40.0, "K": 2.0, "D": 0.0, name: float(value)}
     ctrl = tddob.build("stddob", nv=2, Mhat=tddob.model.inertia.constant_part(robot), T=1e-3,
-                       Kp=80.0, Kd=40.0, K=2.0, D=D)
-    lin = linearize(ctrl, LinearPlant.from_robot(robot, [1.355, 0.7854], viscous=3.0))
+                       **kw)
+    lin = linearize(ctrl, LinearPlant.from_robot(robot, [1.355, 0.7854], viscous=3.0,
+                                                 gravity="linearised"))
     assert lin.stable
 
 
@@ -172,7 +176,8 @@ def test_a_diverging_td_dob_names_the_tde_condition():
                          ctrl, tddob.Step([1.355, 0.7854]), T=1e-3, duration=2.0,
                          q0=np.array([0.7854, -0.7854]))
     assert not res.success
-    assert "TDE condition of M̂ is violated" in res.message and "remedy" in res.message
+    assert "the TDE condition rho(I - M(q)^-1 M̂) < 1 fails" in res.message
+    assert "remedy alpha = " in res.message  # the scale of M̂, verified by the analysis
 
 
 def test_compare_table_marks_unverified_gains():

@@ -132,8 +132,10 @@ class Result:
         disturbance: (N, nv) the external disturbance d(t_k) [N m].
         d_hat: (N, nv) the controller's disturbance estimate, or None.
         metadata: robot, controller spec, T, substeps, integrator, seed, versions, ...
-        success: False when the run diverged; message says what happened and when (a
-            completed run whose error envelope grows says so too: see ``verdict``).
+        success: False when the run diverged, or completed with a loop that does not
+            hold (its verdict grows, is saturated or chattering, or the arm left the
+            URDF's position or velocity range); message says what happened and when
+            (never a plain "completed" for such a loop: see ``verdict``).
         diverged_at: the sampling instant at which divergence was detected [s], or None.
     """
 
@@ -192,8 +194,9 @@ class Result:
 
     @property
     def verdict(self) -> Verdict:
-        """Settling, growing, oscillating, diverged or undetermined, with the fitted envelope
-        rate [1/s] and the analysis' prediction (:mod:`tddob.judgment.verdict`). Stored by
+        """Settling, growing, oscillating, saturated, chattering, diverged or undetermined,
+        with its evidence (error and torque) and the analysis' prediction
+        (:mod:`tddob.judgment.verdict`). Stored by
         :func:`tddob.simulate`; computed from the arrays (without a prediction) for a Result
         that has none."""
         from tddob.judgment.verdict import Verdict, run_verdict
@@ -202,8 +205,9 @@ class Result:
         if isinstance(stored, dict):
             return Verdict.from_dict(stored)
         return run_verdict(self.t, self.error, self.v_ref - self.v, self.v_ref, self.a_ref,
-                           diverged=not self.success, plant=self.metadata.get("plant"),
-                           clipped=np.any(self.tau_applied != self.tau_cmd, axis=1))
+                           diverged=self.diverged_at is not None,
+                           plant=self.metadata.get("plant"), tau=self.tau_applied,
+                           tau_cmd=self.tau_cmd)
 
     @property
     def stable(self) -> bool:
@@ -351,7 +355,8 @@ class Result:
     # --------------------------------------------------------------- figures
     def plot(self, path: str | Path | None = None, *, joints: Any = None, ax: Any = None,
              label: str | None = None) -> Any:
-        """Per joint: desired vs actual position, tracking error, commanded/applied torque.
+        """Per joint: desired vs actual position, tracking error, commanded/applied torque
+        (with the plant's torque limits, dashed, when it has them).
 
         Args:
             path: if given, the figure is also written there (atomically; PNG by suffix).
@@ -409,11 +414,26 @@ class Result:
             ax.plot(self.t, self.tau_cmd[:, j], color="C1", lw=0.8, label="commanded")
             ax.step(self.t, self.tau_applied[:, j], where="post", color="C2", lw=0.8,
                     label="applied")
+            lim = self._torque_limit(j)
+            if lim is not None:  # the effort limit the verdict judges the torque against
+                for sgn in (1, -1):
+                    ax.axhline(sgn * lim, color="0.3", ls="--", lw=0.8,
+                               label="limit" if sgn > 0 else None)
             ax.set_ylabel(f"torque [{'N m' if units[j] == 'rad' else 'N'}]")
         axes[0][0].legend(loc="best", fontsize="small")
         axes[0][2].legend(loc="best", fontsize="small")
         for c in range(3):
             axes[-1][c].set_xlabel("t [s]")
+
+    def _torque_limit(self, j: int) -> float | None:
+        """The plant's torque limit of joint j [N m] (None: off or unknown)."""
+        plant = self.metadata.get("plant")
+        lim = plant.get("tau_limit") if isinstance(plant, dict) else None
+        if lim is None:
+            return None
+        vals = lim if isinstance(lim, list) else [lim] * self.nv
+        x = vals[j] if j < len(vals) else None
+        return float(x) if isinstance(x, (int, float)) else None
 
     def _joint_indices(self, joints: Any) -> list[int]:
         if joints is None:
@@ -454,14 +474,17 @@ class Result:
         return f"{md.get('robot', '?')}  {name}  T = {md.get('T', '?')} s{self._status()}"
 
     def _status(self) -> str:
-        """A failed run's headline for a title: "diverged at t = X s" (the message's first
-        clause; the whole message, with its diagnosis, is in ``message``)."""
+        """A failed run's headline for a title: "diverged at t = X s", or the message's
+        first clause with the verdict's kind ("completed; chattering"; the whole message,
+        with its diagnosis, is in ``message``)."""
         if self.success:
             return ""
         if self.diverged_at is not None:
             return f"  [DIVERGED at t = {self.diverged_at:.4g} s]"
         head = str(self.message).split(";")[0].split(": ")[0].strip()
-        return f"  [{head if len(head) <= 60 else head[:57] + '...'}]"
+        head = head if len(head) <= 60 else head[:57] + "..."
+        kind = self.verdict.kind
+        return f"  [{head}{'' if kind in head.lower() else f'; {kind}'}]"
 
 
 def _figure_class() -> Any:

@@ -63,7 +63,7 @@ PARAMETERS: dict[str, str] = {
 METHODS = ("lhs", "sobol", "random")
 #: the verdict kinds counted as unstable
 UNSTABLE_KINDS = ("growing", "diverged")
-_KINDS = ("settling", "growing", "oscillating", "saturated", "diverged", "undetermined")
+from tddob.judgment.verdict import KINDS as _KINDS  # noqa: E402 (every kind, chattering too)
 
 
 @dataclass(frozen=True)

@@ -96,8 +96,12 @@ def run(args: argparse.Namespace) -> int:
         emit_json(report.to_dict())
     else:
         print(f"{report.name}: {report.n_cases} cases, {report.n_skipped} already in the store, "
-              f"{report.n_run} run ({report.n_ok} ok, {report.n_diverged} diverged, "
-              f"{report.n_error} error) in {report.wall_s:.1f} s -> {report.store}")
+              f"{report.n_run} run ({report.n_ok} ok, {report.n_unsettled} unsettled, "
+              f"{report.n_diverged} diverged, {report.n_error} error) in "
+              f"{report.wall_s:.1f} s -> {report.store}")
+        if report.verdicts:
+            print("  verdicts: " + ", ".join(f"{k} {n}" for k, n in
+                                             sorted(report.verdicts.items())))
         for f in report.failures:
             print(f"  task failed (its cases run again next time): {f}", file=sys.stderr)
     return 0 if report.complete else 1

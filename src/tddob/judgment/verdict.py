@@ -1,64 +1,93 @@
-"""A stability verdict on one run: is the loop settling, growing or oscillating?
+"""The verdict on one run: does the loop settle, error *and* torque, and does the analysis agree?
 
-``success`` only says that a run did not cross the divergence bounds; a loop that grows at
-+0.6 1/s looks fine for a few seconds. The verdict reads the logged tracking error instead:
+``success`` alone would only say that a run did not cross the divergence bounds; a loop
+that grows at +0.6 1/s looks fine for a few seconds, one pinned at its torque limits or
+chattering between them holds its error with the actuator. The verdict reads the whole
+run, over a *fit window*:
 
-1. the *fit window* is the second half of the part of the run in which the reference is at
+1. the fit window is the second half of the part of the run in which the reference is at
    rest (v_ref = a_ref = 0 from some instant to the end), or the second half of the run when
-   the reference moves to the end (or rests for less than a fifth of it);
-2. the window is cut into ``N_WINDOWS`` equal pieces; the *envelope* of each piece is
-   max_j max_t |e_j(t)| [rad or m];
-3. the *rate* r [1/s] is the least-squares slope of ln(envelope) against the pieces'
-   centre times (envelope ~ exp(r t)), taken as the smaller of the rate of |e| and the
-   rate of |ė| (ė = v_ref - v). Both grow in an unstable loop; an error that creeps up to
-   a steady offset (PD under gravity) has a growing |e| but a decaying |ė|, and is not
-   growing;
-4. kind: ``"growing"`` when the envelope grows by more than ``GROWTH_FACTOR`` over the
-   window (r * span > ln GROWTH_FACTOR) and its last piece is above the first;
-   ``"oscillating"`` when it neither grows nor decays by that factor and the error swings
-   about its mean in the last piece by at least half the envelope, with at least
-   ``MIN_CROSSINGS`` crossings of that mean (a sustained oscillation, e.g. a friction
-   limit cycle) larger than ``REL_OSCILLATION`` of the run's largest |e| (a
-   nanoradian chatter after a 0.5 rad move is settled); ``"settling"`` otherwise
-   (decaying, or steady). An envelope below
-   ``floor`` (numerical zero, or the sensors' noise level) is ``"settling"``.
-   ``"saturated"`` when the applied torque differs from the commanded one (a torque
-   limit) at ``SATURATED`` or more of the window's samples, whatever the trend: the
-   actuator, not the loop, decides what happens (an arm that cannot hold its weight
-   falls with a decaying velocity, which no envelope rule tells from a settling loop).
-   ``"diverged"`` when the run stopped at the divergence bounds; ``"undetermined"`` when
-   the fit window holds fewer than ``MIN_SAMPLES`` samples.
+   the reference moves to the end (or rests for less than a fifth of it); it is cut into
+   ``N_WINDOWS`` equal pieces;
+2. **the error's evidence**: per piece the envelope max_j max_t |x_j(t)| of x = e and of
+   x = ė = v_ref - v, and the least-squares slope r of ln(envelope) against the pieces'
+   centres (envelope ~ exp(r t)), over all pieces and over the last half of them (a slow
+   growth under a decaying transient shows late, in |e| and |ė| at once: the smaller of
+   their two late rates counts). The run's ``rate`` is the
+   **worst** of those (the largest growth factor r x span), not the best; only an |e|
+   that creeps up while |ė| decays by more than ``GROWTH_FACTOR`` over the window (an
+   error settling to a steady offset, PD under gravity) is not counted as growth;
+3. **the torque's evidence** (:mod:`tddob.judgment.torque`): the fraction of samples at the
+   limit, the torque's step per sample against the effort limit (chatter), its swing and
+   the rate of its variation;
+4. **the noise floor** (:mod:`tddob.judgment.noise`): the error and torque floor the
+   sensors' noise sets through the loop, predicted by the analysis (the legacy 3 x position
+   noise when there is no analysis). An envelope that ends under the floor is bounded
+   noise, never growth;
+5. the kind, in this order: ``"diverged"`` (stopped at the divergence bounds);
+   ``"saturated"`` (the torque clipped at ``SATURATED`` or more of the window's samples:
+   pinned at its limits; or still clipped at ``SATURATED_LAST`` of the last piece);
+   ``"chattering"`` when the torque chatters (below) and reaches its limits (the actuator
+   bounds the loop); ``"growing"`` (the worst rate grows the envelope by more than
+   ``GROWTH_FACTOR`` over its span and the envelope ends above the floor; or the torque's
+   variation does); ``"chattering"`` (the torque steps by ``torque.CHATTER`` or more of its
+   limit per sample, RMS, without reaching it: a linear loop ringing); ``"oscillating"``
+   (a limit cycle: neither growing nor decaying by that factor, swinging about its mean
+   in the last piece by at least half the envelope, at least ``MIN_CROSSINGS``
+   crossings, larger than the floor and ``REL_OSCILLATION`` of the run's largest |e|; its
+   amplitude and frequency are given); ``"settling"`` otherwise; ``"undetermined"`` with
+   fewer than ``MIN_SAMPLES`` samples in the window;
+6. **the analysis decides what the run cannot** (:func:`run_verdict`, with the prediction
+   of :mod:`tddob.judgment.prediction`): the loop as integrated (the exact ZOH loop, and
+   the loop with the run's own integrator and step). A run that does not grow while the
+   analysis predicts a growth g > 0 that its window cannot show (g x span < ln 1e4: from
+   an excitation 1e4 below the transient the mode has not surfaced) is
+   ``"undetermined"``, with the run length that would show it. Where the two disagree
+   with the run long enough, the verdict says which evidence it trusts and why
+   (``trust``); an instability that only the integrated loop has is the integrator's
+   (``cause = "integrator"``), never the controller's.
 
-Where the linear analysis applies (a built-in law, :mod:`tddob.analysis`), the verdict
-also carries its *prediction*: the exact discrete closed loop of the run's controller with
-the arm linearised at the run's final reference configuration (viscous friction from the
-plant's friction model; Coulomb friction, torque limits and sensor noise have no
-linearisation and are left out, so a saturated or noisy run may differ from it).
+The kinds keep their old names where they mean the same (settling, growing, oscillating,
+saturated, diverged, undetermined); ``chattering`` is new. ``stable`` is settling or
+oscillating.
 
 Everything here is pure (arrays and dicts in, a frozen :class:`Verdict` out) except
-:func:`predict`, which needs the Robot for M(q).
+:func:`run_verdict` with a Robot (the prediction needs M(q)).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import asdict, dataclass, field, fields, replace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from tddob.judgment.causes import diagnose
+from tddob.judgment.prediction import predict
+from tddob.judgment.torque import CHATTER, torque_evidence
+
 if TYPE_CHECKING:
     from tddob.model.robot import Robot
 
-__all__ = ["Verdict", "KINDS", "envelope_verdict", "predict", "run_verdict", "fit_window",
-           "diagnose", "GROWTH_FACTOR", "N_WINDOWS", "MIN_SAMPLES", "MIN_CROSSINGS",
-           "REL_OSCILLATION"]
+__all__ = ["Verdict", "KINDS", "STABLE_KINDS", "UNSTABLE_KINDS", "envelope_verdict",
+           "predict", "run_verdict", "fit_window", "diagnose", "GROWTH_FACTOR", "N_WINDOWS",
+           "MIN_SAMPLES", "MIN_CROSSINGS", "REL_OSCILLATION", "SHOWN_GROWTH"]
 
-KINDS = ("settling", "growing", "oscillating", "saturated", "diverged", "undetermined")
+KINDS = ("settling", "growing", "oscillating", "saturated", "chattering", "diverged",
+         "undetermined")
+#: the kinds of a loop that holds (the run's evidence of a stable loop)
+STABLE_KINDS = ("settling", "oscillating")
+#: the kinds of a loop that does not (a growth, or one bounded only by the actuator)
+UNSTABLE_KINDS = ("growing", "diverged", "saturated", "chattering")
 #: the fraction of saturated samples in the fit window from which a run is "saturated"
 SATURATED = 0.5
+#: ... or in its last piece (still pinned at the end)
+SATURATED_LAST = 0.2
 #: growth (or decay) by more than this factor over the fit window counts as a trend
 GROWTH_FACTOR = 1.2
+#: ln of the growth a predicted mode needs over the window to have surfaced in the run
+SHOWN_GROWTH = math.log(1e4)
 #: pieces the fit window is cut into
 N_WINDOWS = 10
 #: fewest samples in the fit window for a verdict
@@ -73,19 +102,33 @@ REL_OSCILLATION = 1e-4
 
 @dataclass(frozen=True)
 class Verdict:
-    """What the logged error envelope (and, where it applies, the analysis) says.
+    """What the run's evidence (and, where it applies, the analysis) says.
 
     Attributes:
         kind: one of ``KINDS``.
-        rate: fitted envelope rate r [1/s] (envelope ~ exp(r t)); NaN when not fitted.
+        rate: the worst evidence's envelope rate r [1/s] (envelope ~ exp(r t)); NaN when
+            not fitted.
         window: (start, end) of the fit window [s].
         envelope: (first, last) piece's envelope max |e| [rad or m].
         freq: oscillation frequency from the crossings of the mean in the last piece
             [Hz] (NaN when fewer than two crossings).
         saturated: fraction of the window's samples at which the torque was clipped.
         predicted: the analysis' prediction at the run's configuration (``stable``,
-            ``rho``, ``growth`` [1/s], ``freq`` [Hz], ``q``, ``controller``), or None.
+            ``rho``, ``growth`` [1/s], ``freq`` [Hz], ``q``, ``controller``, and
+            ``integrated``: the loop with the run's integrator), or None.
         note: why there is no prediction, or what it leaves out.
+        amplitude: half the peak-to-peak error of the last piece on its largest joint
+            [rad or m] (a limit cycle's amplitude).
+        rates: the evidence's rates [1/s]: ``error``, ``error_late``, ``error_rate``,
+            ``error_rate_late`` (ė), ``torque``, and ``worst`` (which one decided).
+        torque: :func:`tddob.judgment.torque.torque_evidence`'s numbers, or None.
+        floor: the noise floor used: ``error_floor`` [rad], ``source`` ("analysis",
+            "sensors" or "none"), and the analysis' ``error_rms`` / ``torque_rms`` per joint.
+        cause: ``"integrator"`` (the exact loop is stable, the integrated one is not),
+            ``"actuator"`` (the torque limits hold the loop), or "".
+        trust: which evidence decided where run and analysis disagree, and why.
+        needs: for an ``undetermined`` run the analysis predicts to grow: the run length
+            [s] that would show it (NaN otherwise).
     """
 
     kind: str
@@ -96,20 +139,43 @@ class Verdict:
     saturated: float = 0.0
     predicted: dict[str, Any] | None = None
     note: str = ""
+    amplitude: float = math.nan
+    rates: dict[str, Any] = field(default_factory=dict)
+    torque: dict[str, Any] | None = None
+    floor: dict[str, Any] | None = None
+    cause: str = ""
+    trust: str = ""
+    needs: float = math.nan
 
     @property
     def stable(self) -> bool:
-        """True when the run settled or holds a steady oscillation (not growing, not diverged,
-        not undetermined)."""
-        return self.kind in ("settling", "oscillating")
+        """True when the run settled or holds a steady oscillation (not growing, not
+        diverged, not held by its actuator, not undetermined)."""
+        return self.kind in STABLE_KINDS
+
+    @property
+    def settles(self) -> bool:
+        """True when error and torque both settle (kind ``settling``)."""
+        return self.kind == "settling"
 
     @property
     def agrees(self) -> bool | None:
         """Whether the prediction's stable/unstable matches the run (None: no prediction or
-        no run verdict)."""
+        an undetermined run). The prediction compared is the loop as it ran (with the run's
+        integrator) when known; an unstable prediction agrees with a run held by its
+        actuator (saturated, chattering)."""
         if self.predicted is None or self.kind == "undetermined":
             return None
-        return bool(self.predicted.get("stable")) == (self.kind in ("settling", "oscillating"))
+        return _pred_stable(self.predicted) == self.run_stable
+
+    @property
+    def run_stable(self) -> bool:
+        """The run's own evidence of a stable loop: settling, oscillating, or a chatter
+        that never reached the torque limit (a linear loop ringing, not held by its
+        actuator)."""
+        linear_chatter = (self.kind == "chattering" and self.torque is not None
+                          and not self.torque.get("at_limit"))
+        return self.kind in STABLE_KINDS or linear_chatter
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready (NaN and inf as None, so that a saved Result equals the loaded one)."""
@@ -121,39 +187,86 @@ class Verdict:
     def from_dict(cls, d: dict[str, Any]) -> Verdict:
         names = {f.name for f in fields(cls)}
         kw = {k: v for k, v in d.items() if k in names}
-        for k in ("rate", "freq", "saturated"):
+        for k in ("rate", "freq", "saturated", "amplitude", "needs"):
             if k in kw:
                 kw[k] = math.nan if kw[k] is None else float(kw[k])
         for k in ("window", "envelope"):
             if k in kw:
                 kw[k] = tuple(math.nan if x is None else float(x) for x in kw[k])
+        if kw.get("rates") is None:
+            kw.pop("rates", None)
         return cls(**kw)
 
     def text(self) -> str:
-        """One line: kind, rate, and the prediction."""
+        """One line: the kind and its numbers, the torque, the floor, the prediction, and
+        which evidence decided."""
+        s = self.kind
         if self.kind == "undetermined":
-            s = "undetermined (too few samples at rest to fit the error envelope)"
-        else:
-            s = self.kind
-            if math.isfinite(self.rate):
-                s += f" (error envelope {self.rate:+.3g} 1/s"
-                if self.kind == "growing" and self.rate > 0:
-                    s += f", doubling every {math.log(2) / self.rate:.3g} s"
-                if self.kind == "oscillating" and math.isfinite(self.freq):
-                    s += f", {self.freq:.3g} Hz"
-                if self.saturated > 0:
-                    s += f", torque clipped at {100 * self.saturated:.0f} % of the samples"
-                s += f", {self.envelope[1]:.3g} at the end)"
+            if math.isfinite(self.needs) and self.predicted is not None:
+                g = _pred_growth(self.predicted)
+                s = (f"undetermined at this length: the analysis predicts {g:+.3g} 1/s; "
+                     f"run >= {self.needs:.3g} s")
+            elif not math.isfinite(self.rate):
+                s = "undetermined (too few samples at rest to fit the error envelope)"
+        if math.isfinite(self.rate):
+            s += f" (error envelope {self.rate:+.3g} 1/s"
+            if self.kind == "growing" and self.rate > 0:
+                s += f", doubling every {math.log(2) / self.rate:.3g} s"
+            if self.kind == "oscillating":
+                s += f", a limit cycle of amplitude {self.amplitude:.3g}"
+                if math.isfinite(self.freq):
+                    s += f" at {self.freq:.3g} Hz"
+            s += f", {self.envelope[1]:.3g} at the end"
+            fl = self.floor or {}
+            if fl.get("error_floor") and self.envelope[1] <= fl["error_floor"]:
+                s += f", within the {fl.get('source')} noise floor {fl['error_floor']:.3g}"
+            s += ")"
+        tq = self.torque
+        if tq and tq.get("chatter") is not None and math.isfinite(tq["chatter"]):
+            bits = []
+            if tq.get("at_limit", 0) > 0:
+                bits.append(f"at its limit {100 * tq['at_limit']:.0f} % of the window")
+            j = int(tq.get("chatter_joint", 0))
+            lim = (tq.get("limit") or [None])[j]
+            step = (tq.get("step_rms") or [math.nan])[j]
+            if lim and tq["chatter"] >= 0.1 * CHATTER:
+                bits.append(f"stepping {step:.3g} N m per sample on joint {j + 1} "
+                            f"({100 * tq['chatter']:.2g} % of its {lim:.4g} N m limit)")
+            if tq.get("swing") is not None and math.isfinite(tq["swing"]) and \
+                    tq["swing"] >= 0.1:
+                bits.append(f"swinging {100 * tq['swing']:.0f} % of limit-to-limit at the end")
+            fl = self.floor or {}
+            if fl.get("torque_rms"):
+                bits.append(f"the sensor noise predicts {max(fl['torque_rms']):.3g} N m RMS")
+            if bits:
+                s += "; torque " + ", ".join(bits)
         p = self.predicted
         if p is not None:
             s += (f"; analysis at q = {_short(p.get('q'))}: "
                   f"{'stable' if p.get('stable') else 'UNSTABLE'}, rho = {p['rho']:.6g}, "
                   f"growth {p['growth']:+.3g} 1/s")
+            integ = p.get("integrated")
+            if integ and integ.get("stable") != p.get("stable"):
+                s += (f" (with the run's {integ['integrator']} at h = {integ['h']:.3g} s: "
+                      f"{'stable' if integ['stable'] else 'UNSTABLE'}, growth "
+                      f"{integ['growth']:+.3g} 1/s)")
             if p.get("fragile"):
                 s += f"; FRAGILE: {', '.join(p.get('fragile_why') or [])}"
-            if self.agrees is False:
-                s += f" (the run disagrees: the analysis is {self.note})"
+        if self.trust:
+            s += f"; {self.trust}"
+        elif p is not None and self.agrees is False:
+            s += f" (the run disagrees: the analysis is {self.note})"
         return s
+
+
+def _pred_stable(p: dict[str, Any]) -> bool:
+    integ = p.get("integrated")
+    return bool(integ["stable"] if integ else p.get("stable"))
+
+
+def _pred_growth(p: dict[str, Any]) -> float:
+    integ = p.get("integrated")
+    return float(integ["growth"] if integ else p["growth"])
 
 
 def fit_window(t: np.ndarray, v_ref: np.ndarray, a_ref: np.ndarray) -> tuple[int, int]:
@@ -172,21 +285,60 @@ def _envelope_rate(t: np.ndarray, x: np.ndarray, edges: np.ndarray,
     pieces = list(zip(edges[:-1], edges[1:], strict=True))
     env = np.array([np.abs(x[a:b]).max() for a, b in pieces])
     centres = np.array([t[a:b].mean() for a, b in pieces])
-    if t[-1] <= t[0]:
+    if len(pieces) < 2 or centres[-1] <= centres[0]:
         return env, math.nan
     return env, float(np.polyfit(centres, np.log(np.maximum(env, floor)), 1)[0])
 
 
+def _rates(t: np.ndarray, e: np.ndarray, de: np.ndarray | None, edges: np.ndarray,
+           floor: float) -> tuple[np.ndarray, dict[str, float], float, str, float, bool]:
+    """(envelope of e, the rates, the worst rate, which evidence it is, its growth factor
+    r x span, whether that evidence's envelope ends above where its fit starts)."""
+    late = edges[N_WINDOWS // 2:]
+    env, r_e = _envelope_rate(t, e, edges, floor * 1e-3)
+    r_el = _envelope_rate(t, e, late, floor * 1e-3)[1]
+    rates = {"error": r_e, "error_late": r_el}
+    envs = {"error": env, "error_late": env[N_WINDOWS // 2:]}
+    if de is not None:
+        env_d, rates["error_rate"] = _envelope_rate(t, de, edges, ABS_FLOOR)
+        rates["error_rate_late"] = _envelope_rate(t, de, late, ABS_FLOOR)[1]
+        envs.update(error_rate=env_d, error_rate_late=env_d[N_WINDOWS // 2:])
+    span = float(t[-1] - t[0])
+    creep = (de is not None and math.isfinite(rates["error_rate"])
+             and rates["error_rate"] * span < -math.log(GROWTH_FACTOR))
+    # the whole window: |e| (unless it creeps to an offset) and |ė|, each on its own
+    cands = {k: (r, r * span, bool(envs[k][-1] > envs[k][0])) for k, r in rates.items()
+             if math.isfinite(r) and not k.endswith("late") and not (creep and k == "error")}
+    # its last half: a growth that surfaces under a transient shows in |e| and |ė| at once
+    # (the smaller of their two rates counts)
+    lates = [k for k in ("error_late", "error_rate_late") if k in rates
+             and math.isfinite(rates[k])]
+    if lates:
+        lo = min(lates, key=lambda k: rates[k])
+        hi = max(lates, key=lambda k: rates[k])
+        cands[hi] = (rates[lo], rates[lo] * span / 2,
+                     all(bool(envs[k][-1] > envs[k][0]) for k in lates))
+    if not cands:
+        return env, rates, math.nan, "", 0.0, False
+    worst = max(cands, key=lambda k: cands[k][1])
+    r, trend, rises = cands[worst]
+    return env, rates, r, worst, trend, rises
+
+
 def envelope_verdict(t: Any, e: Any, de: Any = None, *, start: int = 0,
-                     diverged: bool = False, floor: float = 0.0,
-                     clipped: Any = None) -> Verdict:
-    """The verdict from the error e (N, nv) (and its rate ė (N, nv), if given) at the
-    instants t (N,) over rows [start, N); ``clipped`` (N,) marks the rows at which a
-    torque limit clipped the command.
+                     diverged: bool = False, floor: float = 0.0, clipped: Any = None,
+                     tau: Any = None, tau_cmd: Any = None, tau_limit: Any = None,
+                     torque_floor: float = 0.0) -> Verdict:
+    """The verdict from the run's evidence alone (no analysis): the error e (N, nv) (and
+    its rate ė (N, nv), if given) at the instants t (N,) over rows [start, N);
+    ``clipped`` (N,) marks the rows at which a torque limit clipped the command (used when
+    ``tau`` / ``tau_cmd`` are not given); ``tau`` (N, nv) the applied torque and
+    ``tau_cmd`` the commanded one, ``tau_limit`` the effort limit per joint (or None).
 
     Args:
-        floor: envelope [rad or m] below which the loop counts as settled (sensor noise
-            level); ``ABS_FLOOR`` at least.
+        floor: envelope [rad or m] below which the loop counts as settled (the noise
+            floor); ``ABS_FLOOR`` at least.
+        torque_floor: the torque variation [N m] the noise alone makes.
     """
     t = np.asarray(t, dtype=float)
     n = t.size - start
@@ -194,153 +346,179 @@ def envelope_verdict(t: Any, e: Any, de: Any = None, *, start: int = 0,
         return Verdict("diverged" if diverged else "undetermined")
     e_all = np.asarray(e, dtype=float).reshape(t.size, -1)
     e = e_all[start:]
-    t = t[start:]
+    tw = t[start:]
     if not np.all(np.isfinite(e)):
         return Verdict("diverged" if diverged else "undetermined")
     edges = np.linspace(0, n, N_WINDOWS + 1).astype(int)
     floor = max(float(floor), ABS_FLOOR)
-    env, rate = _envelope_rate(t, e, edges, floor * 1e-3)
+    dw = None
     if de is not None:
-        de = np.asarray(de, dtype=float).reshape(e.shape[0] + start, -1)[start:]
-        if np.all(np.isfinite(de)):
-            rate = min(rate, _envelope_rate(t, de, edges, ABS_FLOOR)[1])
-    span = float(t[-1] - t[0])
-    window = (float(t[0]), float(t[-1]))
+        dw = np.asarray(de, dtype=float).reshape(t.size, -1)[start:]
+        if not np.all(np.isfinite(dw)):
+            dw = None
+    env, rates, rate, worst, trend, rises = _rates(tw, e, dw, edges, floor)
+    span = float(tw[-1] - tw[0])
+    window = (float(tw[0]), float(tw[-1]))
     envelope = (float(env[0]), float(env[-1]))
     last = e[edges[-2]:]
     swing = last - last.mean(axis=0)
     j = int(np.argmax(np.abs(swing).max(axis=0)))
     crossings = int(np.count_nonzero(np.diff(np.signbit(swing[:, j]))))
-    piece = float(t[-1] - t[edges[-2]])
+    piece = float(tw[-1] - tw[edges[-2]])
     freq = crossings / (2 * piece) if crossings >= 2 and piece > 0 else math.nan
-    sat = 0.0 if clipped is None else float(np.mean(np.asarray(clipped, bool)[start:]))
+    amplitude = float(0.5 * (last[:, j].max() - last[:, j].min()))
+    tq: dict[str, Any] | None = None
+    if tau is not None:
+        tq = torque_evidence(t, tau, tau_cmd, tau_limit, edges, start)
+        sat = float(tq["at_limit"])
+        sat_last = float(tq["at_limit_last"])
+        rates["torque"] = tq["rate"]
+    else:
+        c = None if clipped is None else np.asarray(clipped, bool)[start:]
+        sat = 0.0 if c is None else float(np.mean(c))
+        sat_last = 0.0 if c is None else float(np.mean(c[edges[-2]:]))
+    rates_out: dict[str, Any] = {**rates, "worst": worst}
     common: dict[str, Any] = dict(rate=rate, window=window, envelope=envelope, freq=freq,
-                                  saturated=sat)
+                                  saturated=sat, amplitude=amplitude, rates=rates_out,
+                                  torque=tq)
     if diverged:
         return Verdict("diverged", **common)
-    if sat >= SATURATED:
-        return Verdict("saturated", **common)
-    trend = rate * span if math.isfinite(rate) else 0.0
+    if sat >= SATURATED or sat_last >= SATURATED_LAST:
+        return Verdict("saturated", cause="actuator", **common)
     limit = math.log(GROWTH_FACTOR)
-    if env.max() <= floor:
-        return Verdict("settling", **common)
-    if trend > limit and env[-1] > env[0]:
+    above = env[-1] > max(floor, REL_OSCILLATION * float(np.abs(e_all).max()))
+    chatter = tq is not None and math.isfinite(tq["chatter"]) and tq["chatter"] >= CHATTER
+    if chatter and sat > 0:  # chattering against its limits: the actuator bounds the loop
+        return Verdict("chattering", cause="actuator", **common)
+    if trend > limit and above and rises:
         return Verdict("growing", **common)
+    if tq is not None and math.isfinite(tq["rate"]) and tq["rate"] * span > limit:
+        lim = [x for x in (tq.get("limit") or []) if x]
+        small = max(torque_floor, 1e-3 * max(lim) if lim else 1e-9)
+        if tq["variation"][1] > small and tq["variation"][1] > tq["variation"][0]:
+            return Verdict("growing", **{**common, "rate": tq["rate"],
+                                         "rates": {**rates_out, "worst": "torque"}})
+    if chatter:
+        return Verdict("chattering", **common)
+    if env.max() <= floor or env[-1] <= floor:
+        return Verdict("settling", **common)
     if (abs(trend) <= limit and np.abs(swing[:, j]).max() >= 0.5 * env[-1]
-            and crossings >= MIN_CROSSINGS
-            and env[-1] > max(floor, REL_OSCILLATION * float(np.abs(e_all).max()))):
+            and crossings >= MIN_CROSSINGS and above):
         return Verdict("oscillating", **common)
     return Verdict("settling", **common)
-
-
-#: the last predictions: (model id, spec, plant, q, the law's fingerprint or the controller's
-#: id) -> (model, controller, answer)
-_PREDICTIONS: dict[Any, Any] = {}
-_PREDICTIONS_MAX = 64
-
-
-def predict(robot: Robot, controller: dict[str, Any], plant: dict[str, Any],
-            q: Any, controller_object: Any = None) -> tuple[dict[str, Any] | None, str]:
-    """The analysis' prediction for a run (controller and plant as in a Result's metadata).
-
-    A controller outside the built-in analysis (a law added with
-    :func:`tddob.controllers.register`) is linearised from its own LinearLaw when
-    ``controller_object`` (the controller that ran) carries one.
-
-    The answer is remembered for the same model object, spec, plant, q and law content (the
-    linearisation is about 1.5 ms of a run's fixed cost; sweeps, repeats and the batch's
-    arms ask the same question again); each call gets its own copy.
-
-    Returns:
-        (prediction or None, note). The prediction is ``Linearization.summary()`` of the
-        controller with ``robot`` linearised at ``q`` (gravity linearised, viscous friction
-        from the plant's friction); None with the reason when the analysis does not apply.
-    """
-    import copy
-
-    law = getattr(controller_object, "law", None)
-    fingerprint = getattr(law, "fingerprint", None)
-    key = (id(robot.model), repr(controller), repr(plant),
-           np.asarray(q, dtype=float).tobytes(),
-           fingerprint() if callable(fingerprint) else id(controller_object))
-    hit = _PREDICTIONS.get(key)
-    if hit is not None and hit[0] is robot.model and (callable(fingerprint)
-                                                      or hit[1] is controller_object):
-        return copy.deepcopy(hit[2])
-    answer = _predict(robot, controller, plant, q, controller_object)
-    if len(_PREDICTIONS) >= _PREDICTIONS_MAX:
-        _PREDICTIONS.pop(next(iter(_PREDICTIONS)))
-    _PREDICTIONS[key] = (robot.model, controller_object, copy.deepcopy(answer))
-    return answer
-
-
-def _predict(robot: Robot, controller: dict[str, Any], plant: dict[str, Any],
-             q: Any, controller_object: Any = None) -> tuple[dict[str, Any] | None, str]:
-    from tddob.analysis.loops import LOOP_CONTROLLERS, LinearPlant, LoopSpec, linearize
-    from tddob.errors import TddobError
-
-    name = controller.get("name")
-    from tddob.controllers.linear import LinearLaw
-
-    law = getattr(controller_object, "law", None)
-    by_law = (name not in LOOP_CONTROLLERS and isinstance(law, LinearLaw)
-              and law.batch is None)
-    if name not in LOOP_CONTROLLERS and not by_law:
-        return None, f"no linear analysis for controller {name!r}"
-    friction = plant.get("friction") or {}
-    viscous = friction.get("Fv", 0.0) or 0.0
-    try:
-        spec: Any
-        if by_law:
-            spec = controller_object
-        else:
-            known = {f.name for f in fields(LoopSpec)} - {"controller", "njoints"}
-            kw = {k: controller[k] for k in known if controller.get(k) is not None}
-            if "accel" not in kw and controller.get("acceleration") in ("sensor", "ideal"):
-                kw["accel"] = controller["acceleration"]
-            spec = LoopSpec(str(name), kw.pop("Mhat", None), njoints=robot.nv, **kw)
-        iface = plant.get("interface") or {}
-        gravity = "compensated" if iface.get("drive_gravity") else "linearised"
-        lplant = LinearPlant.from_robot(robot, q, viscous=viscous, gravity=gravity)
-        lin = linearize(spec, lplant)
-    except (TddobError, ValueError, TypeError, np.linalg.LinAlgError) as e:
-        return None, f"no prediction: {type(e).__name__}: {' '.join(str(e).split())[:120]}"
-    left_out = [what for what, on in (
-        ("Coulomb friction", bool(np.any(friction.get("Fc") or 0.0))),
-        ("torque limits", plant.get("tau_limit") is not None),
-        ("sensor noise", plant.get("sensors") is not None),
-        ("the torque-rate limit (saturation)", iface.get("tau_rate_limit") is not None),
-        ("jitter and missed cycles (tddob.analysis.interface_growth)",
-         bool(iface.get("jitter") or iface.get("missed_cycles")))) if on]
-    note = ("linearised at the final reference" +
-            (f"; leaves out {', '.join(left_out)}" if left_out else ""))
-    from tddob.judgment.fragility import assess  # the margins' flags (fragility.py)
-
-    return {**lin.summary(), **assess(spec, lplant, stable=lin.stable,
-                                      joint_names=list(robot.joint_names))}, note
 
 
 def run_verdict(t: np.ndarray, error: np.ndarray, de: np.ndarray | None, v_ref: np.ndarray,
                 a_ref: np.ndarray, *, diverged: bool, clipped: Any = None,
                 plant: dict[str, Any] | None = None,
                 robot: Robot | None = None, controller: dict[str, Any] | None = None,
-                q: Any = None, controller_object: Any = None) -> Verdict:
+                q: Any = None, controller_object: Any = None, tau: Any = None,
+                tau_cmd: Any = None, integrator: str | None = None,
+                substeps: int | None = None) -> Verdict:
     """The verdict of one run from its logged arrays (``de`` = v_ref - v or None;
-    ``clipped`` (N,) True where tau_applied != tau_cmd), with the prediction at ``q`` when
-    ``robot``, ``controller`` (the metadata's spec dict) and ``q`` are given: what
-    :func:`tddob.simulate` stores. ``plant`` is ``Plant.describe()``."""
+    ``clipped`` (N,) True where tau_applied != tau_cmd; ``tau`` / ``tau_cmd`` the applied
+    and commanded torques), with the prediction at ``q`` when ``robot``, ``controller``
+    (the metadata's spec dict) and ``q`` are given, and the loop as integrated when
+    ``integrator`` and ``substeps`` are: what :func:`tddob.simulate` stores. ``plant`` is
+    ``Plant.describe()``."""
     plant = plant or {}
     start = fit_window(t, v_ref, a_ref)[0] if t.size else 0
+    tau_limit = plant.get("tau_limit")
+    if tau_limit is None and robot is not None:
+        lim = np.asarray(robot.effort_limits, dtype=float)
+        tau_limit = lim.tolist() if np.all(np.isfinite(lim) & (lim > 0)) else None
+    predicted, note, floor = None, "", None
+    if robot is not None and isinstance(controller, dict) and q is not None:
+        predicted, note = predict(robot, controller, plant, q, controller_object,
+                                  integrator=integrator, substeps=substeps)
+        if predicted is not None and plant.get("sensors"):
+            floor = _predicted_floor(robot, controller, plant, q, controller_object)
+    if floor is None and plant.get("sensors"):
+        floor = {"error_floor": _noise_floor(plant), "source": "sensors"}
     v = envelope_verdict(t, error, de, start=start, diverged=diverged,
-                         floor=_noise_floor(plant), clipped=clipped)
-    if robot is None or not isinstance(controller, dict) or q is None:
+                         floor=(floor or {}).get("error_floor", 0.0), clipped=clipped,
+                         tau=tau, tau_cmd=tau_cmd, tau_limit=tau_limit,
+                         torque_floor=(floor or {}).get("torque_floor", 0.0))
+    v = replace(v, floor=floor)
+    if predicted is None:
+        return replace(v, note=note)
+    return _reconcile(replace(v, predicted=predicted, note=note), t, start, plant)
+
+
+def _predicted_floor(robot: Robot, controller: dict[str, Any], plant: dict[str, Any],
+                     q: Any, controller_object: Any) -> dict[str, Any] | None:
+    from tddob.judgment.noise import noise_floor
+    from tddob.judgment.prediction import linear_loop
+
+    try:
+        spec, lplant = linear_loop(robot, controller, plant, q, controller_object)
+        fl = noise_floor(spec, lplant, plant.get("sensors"))
+    except Exception:  # noqa: BLE001 - no floor is no reason to lose a verdict
+        return None
+    if fl is None:
+        return None
+    return {**fl, "source": "analysis"}
+
+
+def _reconcile(v: Verdict, t: np.ndarray, start: int, plant: dict[str, Any]) -> Verdict:
+    """Run against analysis: undetermined where the run cannot show the predicted growth,
+    the integrator named where only the integrated loop is unstable, and which evidence
+    is trusted where they disagree."""
+    p = v.predicted
+    assert p is not None
+    integ = p.get("integrated") or {}
+    if integ.get("integrator_only") and v.kind in UNSTABLE_KINDS:
+        return replace(v, cause="integrator", trust=(
+            f"the instability is the integrator's, not the controller's: the loop is stable "
+            f"with the exact zero-order-hold plant and unstable with {integ['integrator']} "
+            f"at h = {integ['h']:.3g} s; use substeps='auto' (the default)"))
+    g = _pred_growth(p)
+    stable = _pred_stable(p)
+    if not math.isfinite(v.window[0]):
         return v
-    predicted, note = predict(robot, controller, plant, q, controller_object)
-    return replace(v, predicted=predicted, note=note)
+    span = v.window[1] - v.window[0]
+    rest = v.window[0] - span  # the window is the second half of the rest
+    left = "; ".join(x for x in [v.note] if x)
+    if not stable and v.kind in STABLE_KINDS:
+        if g * span < SHOWN_GROWTH:
+            needs = max(0.0, rest) + 2 * SHOWN_GROWTH / g
+            return replace(v, kind="undetermined", needs=needs, trust=(
+                f"the analysis is trusted over the run: its mode grows by "
+                f"{math.exp(g * span):.3g} x over the {span:.3g} s window, too little to "
+                f"surface (the run shows {v.kind})"))
+        return replace(v, trust=(
+            f"the run is trusted over the analysis: the predicted growth {g:+.3g} 1/s "
+            f"would amplify {g * span:.3g} e-folds over its window and does not show; the "
+            f"analysis is {left or 'linear at one configuration'}"))
+    if stable and v.kind in ("growing", "diverged"):
+        return replace(v, trust=(
+            f"the run is trusted over the analysis: it left the linear regime the analysis "
+            f"describes (the analysis is {left or 'linear at one configuration'})"))
+    if stable and v.kind == "chattering" and v.run_stable:  # a linear loop ringing
+        tau_c = -1 / g if g < 0 else math.inf
+        return replace(v, trust=(
+            f"run and analysis agree: the torque never reaches its limit; it is the ringing "
+            f"of the loop's slowest mode ({g:+.3g} 1/s, {p.get('freq', math.nan):.3g} Hz, "
+            f"time constant {tau_c:.3g} s); run >= {max(0.0, rest) + 2 * 3 * tau_c:.3g} s "
+            "to see it settle"))
+    if stable and v.kind in ("saturated", "chattering"):
+        return replace(v, trust=(
+            "the run is trusted: the actuator's limits decide what the linear analysis "
+            f"cannot (it predicts a stable loop; it is {left or 'linear'})"))
+    if not stable and v.kind in ("saturated", "chattering"):
+        return replace(v, cause="actuator", trust=(
+            f"run and analysis agree: the linear loop is unstable ({g:+.3g} 1/s) and the "
+            "torque limits bound it"))
+    if stable and v.kind == "settling" and g < 0 and -g * span < math.log(GROWTH_FACTOR):
+        return replace(v, trust=(
+            f"the analysis' slowest mode ({g:+.3g} 1/s, time constant {-1 / g:.3g} s) is "
+            f"longer than the window shows; run >= {max(0.0, rest) + 2 * 3 / -g:.3g} s to "
+            "see it settle"))
+    return v
 
 
 def _noise_floor(plant: dict[str, Any]) -> float:
-    """3 x the largest position noise std, or the encoder step, of the plant's sensors."""
+    """Without an analysis: 3 x the largest position noise std, or the encoder step."""
     s = plant.get("sensors")
     if not s:
         return 0.0
@@ -357,76 +535,3 @@ def _short(q: Any) -> str:
     if q is None:
         return "?"
     return "[" + ", ".join(f"{x:.3g}" for x in q) + "]"
-
-
-def diagnose(robot: Robot, controller: dict[str, Any], plant: dict[str, Any], qs: Any,
-             predicted: dict[str, Any] | None = None) -> str:
-    """The likely cause of a divergence that the analysis can see, with a remedy ('' if
-    it sees none).
-
-    Checks, for the run's controller (its metadata spec dict) at the joint coordinates
-    ``qs`` (K, nv) the run passed: the TDE condition rho(I - M(q)^-1 M̂) < 1 (TD DOB and
-    Ohnishi DOB; remedy: a scaled M̂, :func:`tddob.model.inertia.tde_safe`), the STD DOB's
-    fast-sampling condition (every fast mode damped: :func:`_stddob_damping`; remedy:
-    damping D), and the linear analysis' prediction at the final
-    reference (``predicted``: :func:`predict`'s summary).
-    """
-    from tddob.model.inertia import pencil_eigenvalues
-
-    name = controller.get("name")
-    causes: list[str] = []
-    qs = np.atleast_2d(np.asarray(qs, dtype=float))
-    Mhat = controller.get("Mhat")
-    if name in ("tddob", "dob") and Mhat is not None and np.ndim(Mhat) == 2:
-        lam = np.array([pencil_eigenvalues(robot.mass_matrix(robot.configuration(q)),
-                                           np.asarray(Mhat, float)) for q in qs])
-        lo, hi = float(lam.min()), float(lam.max())
-        rho = float(np.max(np.maximum(np.abs(1 - lam[:, 0]), np.abs(1 - lam[:, -1]))))
-        bad = float(np.mean(np.maximum(np.abs(1 - lam[:, 0]), np.abs(1 - lam[:, -1])) >= 1))
-        if rho >= 1:
-            alpha = (2 - 0.1) / hi
-            fix = (f"scale M̂ by alpha <= {alpha:.3g} (tddob.model.inertia.tde_safe; "
-                   "mhat_scale='tde_safe')" if alpha * lo >= 0.1 else
-                   "no constant M̂ meets it over these configurations (eigenvalues span "
-                   f"[{lo:.3g}, {hi:.3g}]): try alpha = {2 / (lo + hi):.3g}, a slower "
-                   "move, or STD DOB with damping")
-            causes.append(f"the TDE condition of M̂ is violated: rho(I - M(q)^-1 M̂) up to "
-                          f"{rho:.3g} (>= 1 at {100 * bad:.0f} % of the configurations the "
-                          f"run passed; eigenvalues of M^-1 M̂ in [{lo:.3g}, {hi:.3g}]); "
-                          f"remedy: {fix}")
-    if name == "stddob" and qs.shape[0] and Mhat is not None and np.ndim(Mhat) == 2:
-        causes += _stddob_damping(robot, controller, plant, qs[-1], np.asarray(Mhat, float))
-    if predicted is not None and not predicted.get("stable", True):
-        causes.append(f"the linearised loop at the final reference is unstable (rho = "
-                      f"{predicted['rho']:.6g}, growth {predicted['growth']:+.3g} 1/s; "
-                      "tddob analyze shows which parameters move it)")
-    return "; ".join(causes)
-
-
-def _stddob_damping(robot: Robot, controller: dict[str, Any], plant: dict[str, Any],
-                    q: np.ndarray, Mhat: np.ndarray) -> list[str]:
-    """The STD DOB's T -> 0 condition at q (docs/analysis.md): with M̂ x = lambda M x
-    (x^T M x = 1), fast mode x grows at kp/(2 kd) - x^T (B + D) x / 2, i.e. the scalar
-    b Kd > m Kp in the MIMO form (kp = max Kp, kd = min Kd: the conservative reading
-    for per-joint gains). The remedy is the smallest uniform damping D that damps every
-    mode, x 1.5."""
-    from scipy.linalg import eigh
-
-    nv = robot.nv
-    fr = plant.get("friction") or {}
-    B = np.diag(np.broadcast_to(np.asarray(fr.get("Fv") or 0.0, float), (nv,)))
-    D = np.diag(np.broadcast_to(np.asarray(controller.get("D") or 0.0, float), (nv,)))
-    kp = float(np.max(np.asarray(controller.get("Kp", 0.0), float)))
-    kd = float(np.min(np.asarray(controller.get("Kd", 0.0), float)))
-    if kd <= 0:
-        return ["STD DOB with Kd = 0 has no damping at all; remedy: Kd > 0 and damping D"]
-    _, X = eigh(Mhat, robot.mass_matrix(robot.configuration(q)))
-    growth = np.array([kp / (2 * kd) - x @ (B + D) @ x / 2 for x in X.T])
-    if growth.max() <= 0:
-        return []
-    need = float(max(2 * g / (x @ x) for g, x in zip(growth, X.T, strict=True)))
-    return [f"STD DOB's fast modes need (b + D) Kd > m Kp (T -> 0): at the final reference "
-            f"the worst grows at {growth.max():+.3g} 1/s with b = viscous friction "
-            f"{np.diag(B).tolist()} and D = {np.diag(D).tolist()}; remedy: damping "
-            f"D >= {need:.3g} N m s/rad on every joint (e.g. D = {1.5 * need:.3g}), or a "
-            "larger Kd / smaller Kp"]

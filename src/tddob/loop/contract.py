@@ -39,7 +39,10 @@ the drive adds gravity).
 
 Divergence: at every sampling instant the state must be finite with |theta| <= q_bound
 and |v| <= v_bound. Otherwise the run stops: ``success=False``, the message gives the
-time, ``diverged_at`` = t_k, and the arrays hold only the rows before it.
+time, ``diverged_at`` = t_k, and the arrays hold only the rows before it. A run that
+completes is ``success=False`` too when its loop misbehaves (its verdict grows, is pinned at
+the torque limits or chatters, or the arm leaves the URDF's position or velocity range:
+:func:`tddob.loop.outcome.misbehaves`); ``diverged_at`` stays None and the message says it.
 
 Memory: the log is preallocated once, one (rows, nv) array per field
 (rows = N / log_every + 1); the Result holds those arrays (no copy), so a run needs the
@@ -57,7 +60,7 @@ import numpy as np
 import pinocchio as pin
 
 from tddob.loop.config import LoopConfig
-from tddob.loop.outcome import assess, joint_units, velocity_violations
+from tddob.loop.outcome import assess, joint_units, misbehaves, velocity_violations
 from tddob.model.load import robot_source
 from tddob.model.robot import forward_dynamics_function
 from tddob.result import Result, package_versions
@@ -439,7 +442,8 @@ def finish(arrays: dict[str, np.ndarray], rows: int, robot: Any, plant: Any,
     message = assess(arrays, robot, plant, reference, metadata, diverged_at, message,
                      controller=controller_object if isinstance(controller, dict)
                      else controller)
-    return Result(**arrays, metadata=metadata, success=diverged_at is None, message=message,
+    return Result(**arrays, metadata=metadata,
+                  success=diverged_at is None and not misbehaves(metadata), message=message,
                   diverged_at=diverged_at)
 
 

@@ -1,6 +1,7 @@
 """What a finished run's Result says beyond its arrays: the stability verdict, the
-velocity limits, the likely cause of a failure, the joint units (part of the loop's finish,
-:func:`tddob.loop.contract.finish`; kept apart so the verdict can grow without the loop)."""
+velocity and position limits, the likely cause of a failure, the joint units (part of the
+loop's finish, :func:`tddob.loop.contract.finish`; kept apart so the verdict can grow
+without the loop)."""
 
 from __future__ import annotations
 
@@ -10,28 +11,88 @@ import numpy as np
 
 from tddob.references import new_sample
 
-__all__ = ["assess", "velocity_violations", "joint_units"]
+__all__ = ["assess", "velocity_violations", "position_violations", "joint_units",
+           "misbehaves"]
+
+#: the verdict kinds a completed run's message names in capitals, and that make it
+#: unsuccessful (the loop is not holding; see tddob.judgment.verdict)
+_FAILING = ("growing", "saturated", "chattering")
 
 
 def assess(arrays: dict[str, np.ndarray], robot: Any, plant: Any, reference: Any,
            metadata: dict[str, Any], diverged_at: float | None, message: str, *,
            controller: Any = None) -> str:
-    """Add ``verdict`` and ``velocity_limit`` to ``metadata``; return the run's message with
-    what the verdict and the limits add, then the likely cause. ``controller``: the
-    controller object when there is one (a registered law is linearised from its law)."""
-    # the message: what happened, then what the verdict and the limits add, then the cause
+    """Add ``verdict``, ``velocity_limit`` and ``position_limit`` to ``metadata``; return
+    the run's message with what the verdict and the limits add, then the likely cause.
+    ``controller``: the controller object when there is one (a registered law is
+    linearised from its law). A completed run is never a plain "completed" when its loop
+    misbehaves (:func:`misbehaves`)."""
     metadata["verdict"] = verdict = _verdict(arrays, robot, plant, reference, metadata,
                                              diverged_at, controller)
-    if diverged_at is None and verdict["kind"] in ("growing", "saturated"):
-        message = f"{message or 'completed'}; but the loop is {verdict['kind'].upper()}: " \
+    kind = verdict["kind"]
+    if diverged_at is None and kind in _FAILING:
+        message = f"{message or 'completed'}; but the loop is {kind.upper()}: " \
                   f"{verdict['text']}"
+    elif diverged_at is None and kind == "oscillating":
+        message = f"{message or 'completed'}; the loop holds a LIMIT CYCLE: {verdict['text']}"
+    elif diverged_at is None and kind == "undetermined" and verdict.get("needs") is not None:
+        message = f"{message or 'completed'}; UNDETERMINED: {verdict['text']}"
+    elif diverged_at is not None and verdict.get("cause") == "integrator":
+        message = f"{message}; {verdict['trust']}"
     metadata["velocity_limit"] = velocity_violations(arrays["t"], arrays["v"],
                                                      robot.velocity_limits, robot.joint_names)
-    if diverged_at is None and metadata["velocity_limit"]["exceeded"]:
-        message = f"{message or 'completed'}; {metadata['velocity_limit']['text']}"
-    if diverged_at is not None or verdict["kind"] in ("growing", "saturated"):
-        message = _explain(message, arrays, robot, metadata)
+    lo, hi = robot.position_limits
+    metadata["position_limit"] = position_violations(arrays["t"], arrays["theta"], lo, hi,
+                                                     robot.joint_names)
+    for key in ("velocity_limit", "position_limit"):
+        if diverged_at is None and metadata[key]["exceeded"]:
+            message = f"{message or 'completed'}; {metadata[key]['text']}"
+    if (diverged_at is not None or kind in _FAILING) and verdict.get("cause") != "integrator":
+        message = _explain(message, arrays, robot, metadata, controller)
     return message
+
+
+def misbehaves(metadata: dict[str, Any]) -> bool:
+    """A completed run whose loop does not hold: its verdict grows, is pinned at its
+    limits or chatters, or the arm left the URDF's position or velocity range (what makes
+    ``Result.success`` False beside a divergence)."""
+    v = metadata.get("verdict") or {}
+    return (v.get("kind") in _FAILING
+            or bool((metadata.get("velocity_limit") or {}).get("exceeded"))
+            or bool((metadata.get("position_limit") or {}).get("exceeded")))
+
+
+def position_violations(t: np.ndarray, theta: np.ndarray, lower: np.ndarray,
+                        upper: np.ndarray, names: list[str]) -> dict[str, Any]:
+    """Where the logged joint coordinates theta (N, nv) leave the URDF's range [lower,
+    upper] (nv,) (inf = none): ``exceeded``, the ``joints`` concerned, ``samples`` (rows
+    with any joint out), ``first_t`` [s], ``worst`` (per joint concerned: the coordinate
+    farthest out and the range), and a one-line ``text``."""
+    lo, hi = np.asarray(lower, dtype=float), np.asarray(upper, dtype=float)
+    out = {"exceeded": False, "joints": [], "samples": 0, "first_t": None, "worst": {},
+           "text": ""}
+    if theta.shape[0] == 0 or not (np.isfinite(lo).any() or np.isfinite(hi).any()):
+        return out
+    with np.errstate(invalid="ignore"):
+        below, above = theta < lo, theta > hi
+    bad = below | above
+    rows = np.flatnonzero(bad.any(axis=1))
+    if not rows.size:
+        return out
+    worst: dict[str, Any] = {}
+    parts = []
+    for j in np.flatnonzero(bad.any(axis=0)):
+        x = theta[:, j]
+        far = float(x.min()) if below[:, j].any() and (not above[:, j].any() or
+                                                       lo[j] - x.min() > x.max() - hi[j]) \
+            else float(x.max())
+        worst[names[j]] = {"value": far, "range": [float(lo[j]), float(hi[j])]}
+        parts.append(f"{names[j]} reaches {far:.3g} against [{lo[j]:.3g}, {hi[j]:.3g}]")
+    first = float(t[rows[0]])
+    out.update(exceeded=True, joints=list(worst), samples=int(rows.size), first_t=first,
+               worst=worst, text=(f"position range exceeded: {'; '.join(parts)} (from t = "
+                                  f"{first:.4g} s, {rows.size} samples)"))
+    return out
 
 
 def velocity_violations(t: np.ndarray, v: np.ndarray, limits: np.ndarray,
@@ -71,9 +132,10 @@ def _verdict(arrays: dict[str, np.ndarray], robot: Any, plant: Any, reference: A
     v = run_verdict(arrays["t"], arrays["q_ref"] - arrays["theta"],
                     arrays["v_ref"] - arrays["v"], arrays["v_ref"],
                     arrays["a_ref"], diverged=diverged_at is not None,
-                    clipped=np.any(arrays["tau_applied"] != arrays["tau_cmd"], axis=1),
                     plant=metadata["plant"], robot=robot, controller=metadata["controller"],
-                    q=ref.q.copy(), controller_object=controller)
+                    q=ref.q.copy(), controller_object=controller,
+                    tau=arrays["tau_applied"], tau_cmd=arrays["tau_cmd"],
+                    integrator=metadata.get("integrator"), substeps=metadata.get("substeps"))
     return {**v.to_dict(), "text": v.text()}
 
 
@@ -86,7 +148,7 @@ def _joint_units(robot: Any) -> list[str]:
 
 
 def _explain(message: str, arrays: dict[str, np.ndarray], robot: Any,
-             metadata: dict[str, Any]) -> str:
+             metadata: dict[str, Any], controller: Any = None) -> str:
     """A divergence message with the likely cause the analysis sees
     (tddob.judgment.verdict.diagnose) at the configurations the run passed (at most 50 of
     its rows, and the final reference)."""
@@ -98,7 +160,7 @@ def _explain(message: str, arrays: dict[str, np.ndarray], robot: Any,
     qs = np.vstack([rows, [q_end["q"]]]) if q_end.get("q") is not None else rows
     try:
         cause = diagnose(robot, metadata["controller"], metadata["plant"], qs,
-                         metadata["verdict"].get("predicted"))
+                         metadata["verdict"].get("predicted"), controller)
     except Exception as e:  # a diagnosis must never lose a finished run
         cause = f"(no diagnosis: {type(e).__name__}: {e})"
     return f"{message}; likely cause: {cause}" if cause else message

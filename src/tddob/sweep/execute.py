@@ -23,9 +23,12 @@ from tddob.sweep.cases import canonical_json, flatten_case
 
 __all__ = ["BuiltCase", "build_case", "run_batch", "predict", "ROW_STATUS"]
 
-#: a row's ``status``: "ok" (ran to the end), "diverged" (stopped by the divergence
-#: bounds), "error" (could not be built or run: the message says why)
-ROW_STATUS = ("ok", "diverged", "error")
+#: a row's ``status``: "ok" (ran to the end and its verdict settles: error and torque),
+#: "unsettled" (ran to the end with another verdict: growing, saturated, chattering,
+#: oscillating, undetermined, or out of the URDF's range; ``verdict`` says which),
+#: "diverged" (stopped by the divergence bounds), "error" (could not be built or run: the
+#: message says why)
+ROW_STATUS = ("ok", "unsettled", "diverged", "error")
 _MAX_MESSAGE = 500
 
 #: the objects of one case (a case is a scenario: :class:`tddob.scenario.BuiltScenario`)
@@ -96,13 +99,17 @@ def _base_row(case: Mapping[str, Any], cid: str, index: int, sweep: str) -> dict
 def _result_row(built: BuiltCase, result: Any) -> dict[str, Any]:
     from tddob.metrics import joint_metrics
 
+    v = result.verdict
+    ok = result.success and v.settles
     row: dict[str, Any] = {
-        "status": "ok" if result.success else "diverged",
+        "status": "ok" if ok else ("diverged" if result.diverged_at is not None
+                                   else "unsettled"),
         "success": bool(result.success),
         "diverged_at": math.nan if result.diverged_at is None else float(result.diverged_at),
-        "message": "" if result.success else str(result.message),
+        "message": "" if ok else str(result.message)[:_MAX_MESSAGE],
         "steps_done": int(result.metadata.get("steps_done", len(result))),
-        "verdict": result.verdict.kind, "verdict_rate": float(result.verdict.rate),
+        "verdict": v.kind, "verdict_rate": float(v.rate),
+        "verdict_stable": v.run_stable, "verdict_cause": v.cause,
     }
     for j in joint_metrics(result, **built.metric_kwargs):
         joint = j.pop("joint")

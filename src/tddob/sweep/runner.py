@@ -59,7 +59,9 @@ class SweepReport:
     Attributes:
         name: the sweep.  store: the store folder.
         n_cases: cases in the sweep.  n_skipped: already in the store (not run again).
-        n_run: rows written now.  n_ok / n_diverged / n_error: their statuses.
+        n_run: rows written now.  n_ok / n_diverged / n_error: their statuses (ok: the
+            verdict settles); n_unsettled: ran to the end with another verdict.
+        verdicts: rows written now per verdict kind.
         n_not_run: cases of tasks that failed as a whole (run again next time).
         parts: part files written.  wall_s: seconds.
         failures: one message per failed task.
@@ -77,6 +79,8 @@ class SweepReport:
     parts: int
     wall_s: float
     failures: list[str] = field(default_factory=list)
+    n_unsettled: int = 0
+    verdicts: dict[str, int] = field(default_factory=dict)
 
     @property
     def complete(self) -> bool:
@@ -85,8 +89,9 @@ class SweepReport:
 
     def to_dict(self) -> dict[str, Any]:
         return {k: getattr(self, k) for k in (
-            "name", "store", "n_cases", "n_skipped", "n_run", "n_ok", "n_diverged", "n_error",
-            "n_not_run", "parts", "wall_s", "failures")} | {"complete": self.complete}
+            "name", "store", "n_cases", "n_skipped", "n_run", "n_ok", "n_unsettled",
+            "n_diverged", "n_error", "n_not_run", "parts", "wall_s", "failures", "verdicts")
+        } | {"complete": self.complete}
 
 
 def make_batches(sweep: Sweep, todo: set[str] | None = None) -> list[list[int]]:
@@ -147,7 +152,8 @@ def run_sweep(sweep: Sweep, store: str | Path | SweepStore, *,
             or max_in_flight < 1:
         raise ConfigError(f"max_in_flight: expected an integer >= 1, got {max_in_flight!r}")
     t_start = time.perf_counter()
-    counts = {"ok": 0, "diverged": 0, "error": 0}
+    counts = {"ok": 0, "unsettled": 0, "diverged": 0, "error": 0}
+    verdicts: dict[str, int] = {}
     failures: list[str] = []
     not_run = parts = 0
     with st.writer():
@@ -188,6 +194,8 @@ def run_sweep(sweep: Sweep, store: str | Path | SweepStore, *,
                         parts += 1
                         for r in rows:
                             counts[r["status"]] = counts.get(r["status"], 0) + 1
+                            if isinstance(r.get("verdict"), str):
+                                verdicts[r["verdict"]] = verdicts.get(r["verdict"], 0) + 1
                     bar.update(len(batch))
                     bar.set_postfix(diverged=counts["diverged"], error=counts["error"],
                                     refresh=False)
@@ -202,7 +210,8 @@ def run_sweep(sweep: Sweep, store: str | Path | SweepStore, *,
                        n_skipped=skipped, n_run=n_run, n_ok=counts["ok"],
                        n_diverged=counts["diverged"], n_error=counts["error"],
                        n_not_run=not_run, parts=parts,
-                       wall_s=time.perf_counter() - t_start, failures=failures)
+                       wall_s=time.perf_counter() - t_start, failures=failures,
+                       n_unsettled=counts["unsettled"], verdicts=verdicts)
 
 
 # ----------------------------------------------------------------------- executors

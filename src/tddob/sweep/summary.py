@@ -1,8 +1,11 @@
 """Summaries of a sweep store: a table per grid cell, stability-region plots, agreement.
 
-Simulation outcome of a row: ``stable`` when it ran to the end without hitting the
-divergence bounds (status ``ok``), ``unstable`` when it hit them (``diverged``); rows
-with status ``error`` have no outcome. Prediction: ``pred_stable`` from
+Simulation outcome of a row: its verdict (:mod:`tddob.judgment.verdict`). A row is ``ok``
+only when its verdict settles (error and torque); the table counts every verdict kind.
+The run's evidence of a stable loop is ``verdict_stable`` (settling, oscillating, or a
+chatter that never reaches the torque limit); ``undetermined`` rows, and rows with
+status ``error``, have no outcome. Without a verdict column (old stores): ``ok`` is
+stable, ``diverged`` unstable. Prediction: ``pred_stable`` from
 :func:`tddob.sweep.execute.predict` (the exact discrete linearised loop about the
 start and the goal). The *agreement rate* is the fraction of rows with both in which
 they agree.
@@ -25,6 +28,7 @@ from pathlib import Path
 from typing import Any
 
 from tddob.errors import ConfigError
+from tddob.judgment.verdict import KINDS
 from tddob.sweep.cases import ALIASES, CASE_KEYS
 from tddob.sweep.store import SweepStore, read_store
 
@@ -43,10 +47,12 @@ class SweepSummary:
         store: the folder.  n_rows: rows summarised.  status: rows per status.
         x, y: the plot axes (column names; y may be None).  facets: other varying
             parameters (one panel per combination).
-        table: one dict per (facets, x, y) cell: n, ok, diverged, error, success_rate,
-            pred_stable_rate, agreement, growing (completed runs whose error envelope
-            grows, see tddob.judgment.verdict), mean rms_error per joint over the ok rows.
-        agreement: rate, n, the confusion counts, and the same over the decisive rows.
+        table: one dict per (facets, x, y) cell: n, ok (the verdict settles), unsettled,
+            diverged, error, success_rate (ok over the simulated rows), pred_stable_rate,
+            agreement, the count of every verdict kind (tddob.judgment.verdict.KINDS), mean
+            rms_error per joint over the ok rows.
+        agreement: rate, n, the confusion counts, the same over the decisive rows, and
+            ``by_verdict``: per verdict kind its rows, those predicted stable, agreement.
         plots: files written.
     """
 
@@ -76,6 +82,9 @@ class SweepSummary:
             lines.append(f"agreement analysis vs simulation: {a['rate']:.1%} of {a['n']} rows; "
                          f"decisive rows: {_pct(a['decisive_rate'])} of {a['decisive_n']} "
                          f"({a['slow_unstable']} predicted unstable too slowly to show)")
+            for kind, b in (a.get("by_verdict") or {}).items():
+                lines.append(f"  {kind}: {b['n']} rows, {b['pred_stable']} predicted stable, "
+                             f"agreement {b['agree']:.0%}")
         else:
             lines.append("agreement: no row has both a prediction and a simulation outcome")
         return "\n".join(lines) + "\n"
@@ -155,17 +164,27 @@ def _sort_key(v: Any) -> tuple[int, Any]:
 class _Outcomes:
     """Per-row arrays of a store's rows (the one place that reads status and prediction)."""
 
-    ok: Any  # ran to the end
+    ok: Any  # ran to the end and its verdict settles
     diverged: Any
     error: Any
     has_pred: Any  # pred_stable is a bool
     pred: Any  # pred_stable (False where there is none)
     growth: Any
     duration: Any
+    unsettled: Any  # ran to the end with another verdict
+    held: Any  # the run's evidence of a stable loop (verdict_stable; ok for old stores)
+    verdict: Any  # the verdict kinds (None for old stores)
 
     @property
     def simulated(self) -> Any:
-        return self.ok | self.diverged
+        return self.ok | self.diverged | self.unsettled
+
+    @property
+    def decided(self) -> Any:
+        """Simulated with an outcome (an undetermined verdict has none)."""
+        if self.verdict is None:
+            return self.simulated
+        return self.simulated & (self.verdict != "undetermined")
 
 
 def _outcomes(df: Any) -> _Outcomes:
@@ -186,23 +205,38 @@ def _outcomes(df: Any) -> _Outcomes:
             return np.full(n, np.nan)
         return np.asarray(df[col].astype(float).to_numpy(), dtype=float)
 
-    return _Outcomes(st == "ok", st == "diverged", st == "error", has, pred,
-                     floats("pred_growth"), floats("duration"))
+    ok = st == "ok"
+    verdict = df["verdict"].to_numpy(dtype=object) if "verdict" in df.columns else None
+    if "verdict_stable" in df.columns:
+        vs = df["verdict_stable"].to_numpy(dtype=object)
+        held = np.fromiter((bool(v) if isinstance(v, (bool, np.bool_)) else False
+                            for v in vs), dtype=bool, count=n)
+    else:
+        held = ok
+    return _Outcomes(ok, st == "diverged", st == "error", has, pred,
+                     floats("pred_growth"), floats("duration"), st == "unsettled", held,
+                     verdict)
 
 
 def _agreement(df: Any, o: _Outcomes | None = None) -> dict[str, Any]:
     import numpy as np
 
     o = _outcomes(df) if o is None else o
-    has = o.simulated & o.has_pred
+    has = o.decided & o.has_pred
     n = int(has.sum())
     out: dict[str, Any] = {"n": n, "rate": None, "decisive_n": 0, "decisive_rate": None,
                            "slow_unstable": 0, "decisive_growth": DECISIVE_GROWTH,
                            "confusion": {}}
     if n == 0:
         return out
-    pred, sim = o.pred[has], o.ok[has]
+    pred, sim = o.pred[has], o.held[has]
     agree = pred == sim
+    if o.verdict is not None:  # agreement per verdict kind
+        kinds = o.verdict[has].astype(str)
+        out["by_verdict"] = {k: {"n": int(np.sum(kinds == k)),
+                                 "pred_stable": int(np.sum(pred[kinds == k])),
+                                 "agree": float(np.mean(agree[kinds == k]))}
+                             for k in sorted(set(kinds))}
     out["rate"] = float(np.mean(agree))
     out["confusion"] = {
         "pred_stable_sim_stable": int(np.sum(pred & sim)),
@@ -248,11 +282,11 @@ def _cell_rows(df: Any, keys: list[str]) -> list[dict[str, Any]]:
 
     n, n_ok, n_div, n_err = count(np.ones(len(df), bool)), count(o.ok), count(o.diverged), \
         count(o.error)
-    has = o.simulated & o.has_pred
+    n_un = count(o.unsettled)
+    has = o.decided & o.has_pred
     pred_rate = ratio(count(o.has_pred & o.pred), count(o.has_pred))
-    agreement = ratio(count(has & (o.pred == o.ok)), count(has))
-    growing = count(df["verdict"].to_numpy(dtype=object) == "growing") \
-        if "verdict" in df.columns else None
+    agreement = ratio(count(has & (o.pred == o.held)), count(has))
+    kinds = {k: count(o.verdict == k) for k in KINDS} if o.verdict is not None else None
     means = {}
     for c in metric_cols:
         v = np.asarray(df[c].astype(float).to_numpy(), dtype=float)
@@ -262,12 +296,14 @@ def _cell_rows(df: Any, keys: list[str]) -> list[dict[str, Any]]:
     rows = []
     for g in range(G):
         row: dict[str, Any] = dict(zip(keys, values[g], strict=True))
-        ok, div = int(n_ok[g]), int(n_div[g])
-        row.update({"n": int(n[g]), "ok": ok, "diverged": div, "error": int(n_err[g]),
-                    "success_rate": ok / (ok + div) if ok + div else math.nan,
+        ok, div, un = int(n_ok[g]), int(n_div[g]), int(n_un[g])
+        row.update({"n": int(n[g]), "ok": ok, "unsettled": un, "diverged": div,
+                    "error": int(n_err[g]),
+                    "success_rate": ok / (ok + div + un) if ok + div + un else math.nan,
                     "pred_stable_rate": pred_rate[g], "agreement": agreement[g]})
-        if growing is not None:  # completed runs whose error envelope grows
-            row["growing"] = int(growing[g])
+        if kinds is not None:  # every verdict kind, counted
+            for k, c in kinds.items():
+                row[k] = int(c[g])
         for c in metric_cols:
             row[f"mean {c}"] = means[c][g]
         rows.append(row)
@@ -425,7 +461,8 @@ def plot_regions(df: Any, x: str, y: str | None, facets: Sequence[str], path: st
                 decisive = stable or fast
                 ax.plot(j, i, marker="o" if stable else "x" if fast else "+", ms=9, mew=2,
                         mfc="none", mec="k" if decisive else "0.35", ls="none")
-                if n_sim and stable != (grid[i, j] >= 0.5):
+                held = float(np.mean(o.held[idx][o.simulated[idx]])) if n_sim else math.nan
+                if n_sim and stable != (held >= 0.5):
                     ax.add_patch(Rectangle((j - 0.5, i - 0.5), 1, 1, fill=False,
                                            ec="m", lw=2.5 if decisive else 1.2,
                                            ls="-" if decisive else ":"))
@@ -441,9 +478,9 @@ def plot_regions(df: Any, x: str, y: str | None, facets: Sequence[str], path: st
     for ax in list(axs.flat)[n:]:
         ax.set_visible(False)
     if im is not None:
-        fig.colorbar(im, ax=axs, label="fraction of runs that did not diverge", shrink=0.8)
-    head = ("simulation (colour) vs analysis (o stable, x unstable, + unstable too slowly to "
-            "show; magenta: disagree)")
+        fig.colorbar(im, ax=axs, label="fraction of runs whose verdict settles", shrink=0.8)
+    head = ("colour: runs whose verdict settles; analysis: o stable, x unstable, + unstable "
+            "too slowly to show\nmagenta: the run's evidence and the analysis disagree")
     if agreement and agreement.get("rate") is not None:
         head += (f"\nagreement {agreement['rate']:.0%} of {agreement['n']}; decisive "
                  f"{_pct(agreement['decisive_rate'])} of {agreement['decisive_n']}")

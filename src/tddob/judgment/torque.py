@@ -1,0 +1,77 @@
+"""The torque's evidence: does the actuator settle with the error?
+
+A loop whose error settles while its torque swings between the effort limits every few
+samples has not settled: the error is held by a chattering actuator. Over the verdict's
+fit window (rows [start, N), cut into the same pieces as the error's envelope),
+:func:`torque_evidence` measures, per joint, against the effort limit L_j (the plant's
+torque limit; the URDF's effort limit when the plant has none; no limit-relative numbers
+when neither is finite):
+
+* ``at_limit``: the fraction of the window's samples at which a limit clipped the command
+  (tau_applied != tau_cmd on some joint), and ``at_limit_last`` the same over the last
+  piece (an arm still pinned at the end);
+* ``chatter``: max over joints of RMS(tau_k - tau_{k-1}) / L_j, the torque's step per
+  sample against its limit (the issue's STD DOB steps ~100 N m per sample against 1000:
+  0.1); ``step_rms`` [N m] per joint;
+* ``swing``: max over joints of (max - min of tau_j over the last piece) / (2 L_j): 1 is
+  limit to limit;
+* ``rate`` [1/s]: the least-squares slope of the log of the torque's variation per piece
+  (max |tau - its piece mean|), as the error envelope's rate: a torque oscillation that
+  grows.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+__all__ = ["torque_evidence", "CHATTER", "SWING"]
+
+#: RMS torque step per sample, over the effort limit, from which the torque chatters
+CHATTER = 0.02
+#: limit-to-limit swing fraction over the last piece from which a chatter is a swing
+SWING = 0.5
+
+
+def torque_evidence(t: np.ndarray, tau: np.ndarray, tau_cmd: np.ndarray | None,
+                    limit: Any, edges: np.ndarray, start: int) -> dict[str, Any]:
+    """The torque's numbers over rows [start, N) cut at ``edges`` (relative to start)."""
+    tau = np.asarray(tau, dtype=float)[start:]
+    n, nv = tau.shape
+    lim = None if limit is None else np.broadcast_to(np.asarray(limit, dtype=float), (nv,))
+    if lim is not None and not np.all(np.isfinite(lim) & (lim > 0)):
+        lim = np.where(np.isfinite(lim) & (lim > 0), lim, np.nan)
+    out: dict[str, Any] = {"limit": None if lim is None else
+                           [None if not math.isfinite(x) else float(x) for x in lim]}
+    clipped = (np.zeros(n, dtype=bool) if tau_cmd is None else
+               np.any(np.asarray(tau_cmd, dtype=float)[start:] != tau, axis=1))
+    last = slice(int(edges[-2]), n)
+    out["at_limit"] = float(clipped.mean()) if n else 0.0
+    out["at_limit_last"] = float(clipped[last].mean()) if n else 0.0
+    with np.errstate(over="ignore", invalid="ignore"):  # a run at the divergence bounds
+        step = np.sqrt(np.mean(np.diff(tau, axis=0) ** 2, axis=0)) if n > 1 else np.zeros(nv)
+    out["step_rms"] = step.tolist()
+    piece = tau[last]
+    span = piece.max(axis=0) - piece.min(axis=0) if piece.size else np.zeros(nv)
+    if lim is not None and np.any(np.isfinite(lim)):
+        with np.errstate(invalid="ignore"):
+            ch = step / lim
+            sw = span / (2 * lim)
+        j = int(np.nanargmax(ch))
+        out.update(chatter=float(np.nanmax(ch)), chatter_joint=j,
+                   swing=float(np.nanmax(sw)))
+    else:
+        out.update(chatter=math.nan, chatter_joint=int(np.argmax(step)), swing=math.nan)
+    pieces = list(zip(edges[:-1], edges[1:], strict=True))
+    var = np.array([np.abs(tau[a:b] - tau[a:b].mean(axis=0)).max() if b > a else 0.0
+                    for a, b in pieces])
+    tt = np.asarray(t, dtype=float)[start:]
+    centres = np.array([tt[a:b].mean() for a, b in pieces])
+    scale = float(np.nanmax(lim)) if lim is not None and np.any(np.isfinite(lim)) else \
+        max(float(np.abs(tau).max()), 1.0)
+    out["variation"] = (float(var[0]), float(var[-1]))
+    out["rate"] = (float(np.polyfit(centres, np.log(np.maximum(var, 1e-12 * scale)), 1)[0])
+                   if len(pieces) > 1 and tt[-1] > tt[0] else math.nan)
+    return out
