@@ -135,7 +135,7 @@ def test_mujoco_replays_tddob_and_its_qacc_is_pin_aba(name: str, friction, subst
                        Kp=25.0, Kd=10.0, K=1.0, D=5.0)
     res = tddob.simulate(tddob.Plant(robot, friction=friction), ctrl, ref, T=T,
                          duration=1.0, q0=q0, substeps=substeps, integrator=integrator)
-    assert res.success, res.message
+    assert res.diverged_at is None, res.message  # completed (its verdict is the loop's)
     assert np.ptp(res.q, axis=0).max() > 0.05  # it moved
     # the logged acceleration a_k^+ is MuJoCo's qacc at the logged state too
     for k in range(0, len(res.t), 100):
