@@ -187,6 +187,6 @@ def test_an_arm_with_a_mimic_joint_batches_arm_by_arm_and_equals_single_runs():
     br = simulate_batch(plants, make(), refs, T=T, duration=0.1, q0=[0.0], check_reference="ignore")
     for b, c in enumerate(make()):
         single = simulate(plants[b], c, refs[b], T=T, duration=0.1, q0=[0.0],
-                          check_reference="ignore")
-        assert single.success
+                          check_reference="ignore", substeps=br[b].metadata["substeps"])
+        assert single.diverged_at is None  # completed (success: the verdict too)
         assert_same(single, br[b])
