@@ -8,6 +8,7 @@ import math
 from collections.abc import Sequence
 from typing import Any
 
+from tddob.judgment.verdict import KINDS
 from tddob.sweep.summary import DECISIVE_GROWTH
 
 
@@ -55,7 +56,9 @@ def _sort_key(v: Any) -> tuple[int, Any]:
 def _agreement(df: Any) -> dict[str, Any]:
     import numpy as np
 
-    has = df[df["status"].isin(["ok", "diverged"])]
+    has = df[df["status"].isin(["ok", "unsettled", "diverged"])]
+    if "verdict" in has.columns:
+        has = has[has["verdict"] != "undetermined"]
     if "pred_stable" in has.columns:
         has = has[has["pred_stable"].map(lambda v: isinstance(v, (bool, np.bool_)))]
     else:
@@ -67,8 +70,18 @@ def _agreement(df: Any) -> dict[str, Any]:
     if n == 0:
         return out
     pred = has["pred_stable"].astype(bool).to_numpy()
-    sim = (has["status"] == "ok").to_numpy()
+    if "verdict_stable" in has.columns:
+        sim = has["verdict_stable"].map(lambda v: bool(v) if isinstance(v, (bool, np.bool_))
+                                        else False).to_numpy(dtype=bool)
+    else:
+        sim = (has["status"] == "ok").to_numpy()
     agree = pred == sim
+    if "verdict" in has.columns:  # agreement per verdict kind
+        kinds = has["verdict"].astype(str).to_numpy()
+        out["by_verdict"] = {k: {"n": int(np.sum(kinds == k)),
+                                 "pred_stable": int(np.sum(pred[kinds == k])),
+                                 "agree": float(np.mean(agree[kinds == k]))}
+                             for k in sorted(set(kinds))}
     out["rate"] = float(np.mean(agree))
     out["confusion"] = {
         "pred_stable_sim_stable": int(np.sum(pred & sim)),
@@ -103,8 +116,10 @@ def _cell_rows(df: Any, keys: list[str]) -> list[dict[str, Any]]:
         row: dict[str, Any] = {c: v for c, v in zip(keys, values[k], strict=True)}
         n_ok, n_div, n_err = int((st == "ok").sum()), int((st == "diverged").sum()), \
             int((st == "error").sum())
-        row.update({"n": len(sub), "ok": n_ok, "diverged": n_div, "error": n_err,
-                    "success_rate": n_ok / (n_ok + n_div) if n_ok + n_div else math.nan})
+        n_un = int((st == "unsettled").sum())
+        n_sim = n_ok + n_div + n_un
+        row.update({"n": len(sub), "ok": n_ok, "unsettled": n_un, "diverged": n_div,
+                    "error": n_err, "success_rate": n_ok / n_sim if n_sim else math.nan})
         a = _agreement(sub)
         if "pred_stable" in sub.columns:
             ps = [bool(v) for v in sub["pred_stable"] if isinstance(v, (bool, np.bool_))]
@@ -112,8 +127,9 @@ def _cell_rows(df: Any, keys: list[str]) -> list[dict[str, Any]]:
         else:
             row["pred_stable_rate"] = math.nan
         row["agreement"] = a["rate"] if a["rate"] is not None else math.nan
-        if "verdict" in sub.columns:  # completed runs whose error envelope grows
-            row["growing"] = int((sub["verdict"] == "growing").sum())
+        if "verdict" in sub.columns:  # every verdict kind, counted
+            for kind in KINDS:
+                row[kind] = int((sub["verdict"] == kind).sum())
         ok = sub[st == "ok"]
         for c in metric_cols:
             row[f"mean {c}"] = float(ok[c].astype(float).mean()) if len(ok) else math.nan

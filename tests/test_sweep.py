@@ -402,14 +402,16 @@ def _random_rows(n: int, seed: int) -> Any:
     rng = random.Random(seed)
     rows = []
     for i in range(n):
-        st = rng.choice(["ok", "ok", "diverged", "error"])
+        st = rng.choice(["ok", "ok", "unsettled", "diverged", "error"])
         rows.append({"case_id": f"{i:016x}", "status": st, "T": rng.choice([1e-3, 2e-3, 5e-3]),
                      "params.K": rng.choice([0.0, 1.0, 2.0, _m.nan]),
                      "controller": rng.choice(["pd", "stddob"]), "seed": rng.choice([0, 1]),
                      "duration": rng.choice([0.05, 3.0]),
                      "pred_stable": rng.choice([True, False, None]),
                      "pred_growth": rng.choice([0.1, 50.0, _m.nan]),
-                     "verdict": rng.choice(["settled", "growing", "error"]),
+                     "verdict": rng.choice(["settling", "growing", "chattering", "undetermined",
+                                            "saturated", "error"]),
+                     "verdict_stable": rng.choice([True, False, None]),
                      "rms_error[j1]": rng.choice([0.1, 0.2, _m.nan]) if st == "ok" else _m.nan})
     return pd.DataFrame(rows)
 

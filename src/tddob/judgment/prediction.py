@@ -68,7 +68,8 @@ def left_out(plant: dict[str, Any]) -> list[str]:
          bool(iface.get("jitter") or iface.get("missed_cycles")))) if on]
 
 
-#: the last predictions: (model id, spec, plant, q, law id, step) -> (model, law, answer)
+#: the last predictions: (model id, spec, plant, q, the law's fingerprint or the controller's
+#: id, step) -> (model, controller, answer)
 _PREDICTIONS: dict[Any, Any] = {}
 _PREDICTIONS_MAX = 64
 
@@ -76,22 +77,26 @@ _PREDICTIONS_MAX = 64
 def predict(robot: Robot, controller: dict[str, Any], plant: dict[str, Any],
             q: Any, controller_object: Any = None, *, integrator: str | None = None,
             substeps: int | None = None) -> tuple[dict[str, Any] | None, str]:
-    """:func:`_predict`, remembered for the same model object, spec, plant, q, law and
-    step (the linearisation is about 1.5 ms of a run's fixed cost; sweeps, repeats and the
+    """:func:`_predict`, remembered for the same model object, spec, plant, q, law content
+    and step (the linearisation is about 1.5 ms of a run's fixed cost; sweeps, repeats and the
     batch's arms ask the same question again); each call gets its own copy."""
     import copy
 
     law = getattr(controller_object, "law", None)
+    fingerprint = getattr(law, "fingerprint", None)
     key = (id(robot.model), repr(controller), repr(plant),
-           np.asarray(q, dtype=float).tobytes(), id(law), integrator, substeps)
+           np.asarray(q, dtype=float).tobytes(),
+           fingerprint() if callable(fingerprint) else id(controller_object), integrator,
+           substeps)
     hit = _PREDICTIONS.get(key)
-    if hit is not None and hit[0] is robot.model and hit[1] is law:
+    if hit is not None and hit[0] is robot.model and (callable(fingerprint)
+                                                      or hit[1] is controller_object):
         return copy.deepcopy(hit[2])
     answer = _predict(robot, controller, plant, q, controller_object,
                       integrator=integrator, substeps=substeps)
     if len(_PREDICTIONS) >= _PREDICTIONS_MAX:
         _PREDICTIONS.pop(next(iter(_PREDICTIONS)))
-    _PREDICTIONS[key] = (robot.model, law, copy.deepcopy(answer))
+    _PREDICTIONS[key] = (robot.model, controller_object, copy.deepcopy(answer))
     return answer
 
 
