@@ -77,7 +77,7 @@ def test_every_number_in_the_readme_claims_table_is_a_headline_number(head: dict
 
 def test_the_divergence_time_is_the_range_over_the_loops(head: dict) -> None:
     div = head["c2_divergence_by_loop_s"]
-    assert set(div) == {"reference", "fused", "batched"}
+    assert set(div) - {"kernel"} == {"reference", "fused", "batched"}  # kernel: where built
     assert all(t is not None and 0 < t < 3 for t in div.values())
     assert head["c2_divergence_range_s"] == [min(div.values()), max(div.values())]
     assert head["c2_predicted_growth_per_s"] > 0  # the unstable mode the runs show

@@ -427,7 +427,8 @@ def tde_numbers() -> dict[str, Any]:
 
 def divergence_by_loop(T: float, key: str = "tddob_sensor", *, duration: float = 3.0,
                        substeps: int | None = None) -> dict[str, float | None]:
-    """When the run ``key`` diverges on each loop strategy (reference, fused; batched) [s].
+    """When the run ``key`` diverges on each loop strategy (reference, fused, the compiled
+    kernel where it is built; batched) [s].
 
     An unstable mode seeded by rounding (TD DOB's 500 Hz mode with eq. 24's M̂) passes the
     divergence bound at a time that depends on the order of the floating-point operations,
@@ -438,9 +439,13 @@ def divergence_by_loop(T: float, key: str = "tddob_sensor", *, duration: float =
     run = next(r for r in runs.RUNS if r.key == key)
     sc = runs.scenario(run, T, duration=duration, substeps=substeps)
     out: dict[str, float | None] = {}
+    from tddob.loop.kernel import unsupported
+
     for loop in ("reference", "fused"):
         out[loop] = sc.replace(loop=loop).run().diverged_at
     b = sc.build()
+    if not unsupported(b.plant, getattr(b.controller, "law", None)):
+        out["kernel"] = sc.replace(loop="kernel").run().diverged_at
     out["batched"] = simulate_batch([b.plant], b.controller, b.reference, T=T,
                                     duration=duration, q0=b.q0,
                                     substeps=b.sim_kwargs["substeps"], seeds=[0])[0].diverged_at
