@@ -46,7 +46,8 @@ def test_kernel_equals_the_reference_loop(two_link: Robot, name: str, params: di
     kw = dict(duration=0.3, q0=Q0, seed=7, log_every=2, check_reference="ignore")
     fast = simulate(plant, make(), ref, loop="kernel", **kw)
     slow = simulate(plant, make(), ref, loop="reference", **kw)
-    assert fast.metadata["loop"] == "kernel" and slow.success and len(slow) == 151
+    assert fast.metadata["loop"] == "kernel" and slow.diverged_at is None  # completed
+    assert len(slow) == 151
     tol = 1e-9 if params.get("estimator") == "position" else 1e-12  # as test_loop
     assert_same(fast, slow, tol)
     batch = simulate_batch(plant, [make(), make()], ref, T=T, duration=0.3, q0=Q0,
@@ -87,7 +88,7 @@ def test_kernel_continuous_joint_and_divergence() -> None:
     kw = dict(duration=0.5, q0=[0.0, 0.0], v_bound=50.0, check_reference="ignore")
     a = simulate(Plant(robot), build("pd", **wild), Step([1.0, 1.0]), loop="kernel", **kw)
     b = simulate(Plant(robot), build("pd", **wild), Step([1.0, 1.0]), loop="reference", **kw)
-    assert not b.success and "diverged" in b.message
+    assert b.diverged_at is not None and "diverged" in b.message
     assert_same(a, b)
 
 
