@@ -87,12 +87,11 @@ def run(args: argparse.Namespace) -> int:
                      progress=not args.no_progress and not args.json)
     out = res.to_dict()
     if args.out:
-        from tddob.io import atomic_path, json_ready, write_json
+        from tddob.io import json_ready, write_json, write_text
 
         d = Path(args.out)
         write_json(d / "robust.json", json_ready(out))
-        with atomic_path(d / "draws.csv") as tmp:
-            res.to_dataframe().to_csv(tmp, index=False)
+        write_text(d / "draws.csv", res.to_dataframe().to_csv(index=False))
         res.plot(d / "robust.png")
         out["files"] = ["robust.json", "draws.csv", "robust.png"]
     if args.json:
