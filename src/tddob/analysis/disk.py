@@ -186,12 +186,12 @@ def disk_margins(spec: Any, plant: LinearPlant, *, skew: float = 0.0, n: int = 8
     mu_up = float(up[k])
     mu_lo = float(np.max(bounds[:, 0]))
 
-    def mu_at(x: float) -> float:
+    def mu_at(x: float, refine: bool = False) -> float:
         return mu_bounds(_sensitivity(io, np.array([x]))[0] + shift * np.eye(io.nv),
-                         refine=True)[1]
+                         refine=refine)[1]
 
-    wk, mu_ref = _refine_peak(mu_at, w, k)
-    mu_up = max(mu_up, mu_ref)
+    wk, _ = _refine_peak(mu_at, w, k)  # the peak located on the Perron-scaled bound,
+    mu_up = max(mu_up, mu_at(wk, refine=True))  # the D scaling minimised there
     Sk = _sensitivity(io, np.array([wk]))[0] + shift * np.eye(io.nv)
     mu_lo = max(mu_lo, mu_bounds(Sk)[0])  # the lower bound at the refined peak too
     alpha = 1.0 / mu_up if mu_up > 0 else math.inf
