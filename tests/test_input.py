@@ -390,8 +390,10 @@ def test_a_bad_case_is_an_error_row_and_the_rest_of_its_task_runs(tmp_path) -> N
                              "base": {"robot": "two_link", "duration": 0.02},
                              "grid": {"metrics.t_start": [-1.0, 0.0], "Kp": [80.0, {}]}})
     report = run_sweep(sweep, tmp_path / "st", progress=False)
-    assert (report.n_run, report.n_not_run, report.n_ok, report.n_error) == (4, 0, 1, 3)
+    assert (report.n_run, report.n_not_run, report.n_error) == (4, 0, 3)
     df = read_store(tmp_path / "st")
+    (good,) = df.loc[df.status != "error"].itertuples()  # it ran: 20 ms is too short to
+    assert good.verdict == "undetermined"                # show settling, and it says so
     msgs = set(df.loc[df.status == "error", "message"])
     assert any("metrics.t_start: expected a finite number >= 0" in m for m in msgs), msgs
     assert any("Kp: expected a number or a list of numbers" in m for m in msgs), msgs

@@ -202,11 +202,16 @@ def test_joint_range_a_td_dob_driving_a_joint_out_of_its_range_is_flagged():
 
 
 def test_wrong_cause_k_1e12_names_k_and_a_verified_remedy():
-    """`stddob:K=1e12` diverges; the diagnosis names K first (not D) and gives a remedy the
-    analysis verifies: linearising again at the remedy is stable."""
+    """`stddob:K=1e12` fails; the diagnosis names K first (not D) and gives a remedy the
+    analysis verifies: linearising again at the remedy is stable. The reference loop (the
+    oracle) and the compiled kernel hold it at the torque limits (saturated); the fused
+    loop's state overflows within 7 ms (diverged): the diagnosis is the same on every loop."""
     sc = Scenario(robot="two_link", controller="stddob", params={"K": 1e12})
     r = sc.run()
-    assert not r.success and r.diverged_at is not None
+    assert not r.success and (r.diverged_at is not None or r.verdict.kind == "saturated")
+    oracle = sc.replace(loop="reference").run()
+    assert oracle.verdict.kind == "saturated" and oracle.diverged_at is None
+    assert oracle.message.split("likely cause: ")[1] == r.message.split("likely cause: ")[1]
     cause = r.message.split("likely cause: ")[1]
     assert cause.split("most: ")[1].startswith("K = 1e+12")
     m = re.search(r"remedy K = ([0-9.e+-]+), D = ([0-9.e+-]+) \(verified", cause)
