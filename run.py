@@ -54,6 +54,9 @@ def ensure_venv(extras: str) -> None:
     subprocess.run([*pip, "install", "-q", "--upgrade", "pip"], check=True)
     subprocess.run([*pip, "install", "-q", "-e", f".[{extras}]"], check=True, cwd=ROOT)
     stamp_file.write_text(want + "\n")
+    # said once, at install: which closed loop runs (the compiled kernel or the Python loops)
+    subprocess.run([str(PY), "-c", "from tddob._kernel import status; print('[run.py] ' + "
+                    "status())"], cwd=ROOT)
 
 
 def _run(cmd: list[str]) -> int:

@@ -12,7 +12,7 @@ import importlib
 import importlib.metadata
 from typing import Any
 
-__all__ = ["load"]
+__all__ = ["load", "status"]
 
 _CACHE: list[tuple[Any, str]] = []
 
@@ -46,3 +46,11 @@ def load() -> tuple[Any, str]:
     if not _CACHE:
         _CACHE.append(_try_load())
     return _CACHE[0]
+
+
+def status() -> str:
+    """One line: whether the compiled kernel runs, or why the Python loops run instead."""
+    ext, why = load()
+    if ext is not None:
+        return "compiled kernel: built; loop='auto' runs it"
+    return f"compiled kernel: not available ({why}); the Python loops run"

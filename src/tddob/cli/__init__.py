@@ -126,13 +126,24 @@ def locks_from_args(args: argparse.Namespace) -> list[str]:
     return list(robot_source(robot_from_args(args))["locked_joints"])
 
 
+class _Version(argparse.Action):
+    """``--version``: tddob's version and the compiled kernel's status (loaded only here)."""
+
+    def __call__(self, parser: argparse.ArgumentParser, *_: Any) -> None:
+        from tddob._kernel import status
+
+        print(f"tddob {__version__}; {status()}")
+        parser.exit()
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="tddob",
         description="Time-delayed disturbance observers (TD DOB, STD DOB) for joint-space "
         "position control of any fixed-base arm from a URDF. `tddob reproduce` is the paper's "
         "Section V; every command takes --json.")
-    parser.add_argument("--version", action="version", version=f"tddob {__version__}")
+    parser.add_argument("--version", action=_Version, nargs=0,
+                        help="the version and whether the compiled kernel runs")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     for info in sorted(pkgutil.iter_modules(__path__), key=lambda m: m.name):
         if info.name.startswith("_"):

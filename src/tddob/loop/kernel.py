@@ -56,9 +56,9 @@ def unsupported(plant: Any, law: Any) -> str:
         return "the controller has no one-arm LinearLaw (controller.law)"
     ext, why = _ext()
     if ext is None:
-        if not _SAID:  # said once per process
-            _SAID.append(why)
-            log.warning("tddob: %s; running the Python loops", why)
+        if not _SAID:  # said once per process, in the log (stderr stays the user's:
+            _SAID.append(why)  # run.py says it once at install; `tddob --version` tells)
+            log.info("tddob: %s; running the Python loops", why)
         return why
     if len(plant.robot.model.mimicking_joints):  # Pinocchio's ABA refuses them
         return "the kernel's ABA does not take mimic joints"
