@@ -74,7 +74,7 @@ def test_known_answer_probability_is_inside_the_interval(tmp_path):
     assert s["boundary"]["parameter"] == "inertia[0]" and s["boundary"]["fails_above"]
     # the runs' boundary sits a little above 1.5: just above it the mode grows too slowly
     # (15 (1/1.5 - 1/m) 1/s) to outgrow the step's decaying transient within 3 s
-    assert 1.5 <= s["boundary"]["value"] <= 1.57
+    assert s["boundary"]["value"] >= 1.5 and s["boundary"]["value"] <= 1.57
 
 
 @pytest.mark.timeout(600)

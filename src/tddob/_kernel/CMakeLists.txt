@@ -31,7 +31,8 @@ find_package(pinocchio CONFIG REQUIRED)
 nanobind_add_module(_ext NB_STATIC NOMINSIZE kernel.cpp)
 target_link_libraries(_ext PRIVATE pinocchio::pinocchio_default)
 target_compile_features(_ext PRIVATE cxx_std_17)
-# the wheel's libraries, found beside the module at run time (site-packages/cmeel.prefix)
+# the wheel's libraries, found beside the module at run time (the cmeel.prefix folder two
+# levels above tddob/_kernel, where the pin wheel installs them)
 set_target_properties(_ext PROPERTIES INSTALL_RPATH "$ORIGIN/../../cmeel.prefix/lib")
 install(TARGETS _ext LIBRARY DESTINATION tddob/_kernel)
 
