@@ -53,4 +53,4 @@ def status() -> str:
     ext, why = load()
     if ext is not None:
         return "compiled kernel: built; loop='auto' runs it"
-    return f"compiled kernel: not available ({why}); the Python loops run"
+    return f"compiled kernel: not used, the Python loops run: {why}"
