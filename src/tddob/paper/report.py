@@ -509,6 +509,35 @@ def render_report(doc: Mapping[str, Any]) -> str:
         sections=doc.get("sections") or (), convergence=doc.get("convergence"))
 
 
+def _recommendation_md(recommendation: Mapping[str, Any] | None) -> list[str]:
+    """The recommendation section: why, its metrics, and every candidate's numbers."""
+    parts: list[str] = ["", "## What the toolkit recommends instead", ""]
+    if recommendation and recommendation.get("why"):
+        parts += [recommendation["why"], ""]
+        if recommendation.get("metrics20"):
+            parts.append(_md_table(
+                ["joint", "RMS (20 s) [rad]", "max abs(e), last 5 s [rad]", "abs(e) at 20 s [rad]",
+                 "peak torque [N m]", "diverged"],
+                [[r["joint"], r["rms"], r["max_e_last_5s"], r["e_at_end"], r["peak_torque"],
+                  r["diverged"]] for r in recommendation["metrics20"]]))
+    else:
+        parts.append("No candidate was predicted stable at every checked configuration.")
+    if recommendation and recommendation.get("candidates"):
+        parts += ["", "Every candidate (saturation on; torques in N m, velocities in rad/s):", ""]
+        parts.append(_md_table(
+            ["candidate", "predicted growth [1/s]", "worst RMS error [rad]",
+             "peak torque [N m]", "peak chatter, 0.5 s pieces [N m]", "chatter, last 5 s [N m]",
+             "max abs(q̇) [rad/s]",
+             "saturated fraction", "admissible"],
+            [[c["label"], c["predicted_growth_per_s"], c.get("worst_rms_rad"),
+              _vec(c.get("peak_torque_Nm")), _vec(c.get("chatter_Nm")),
+              _vec(c.get("chatter_last_5s_Nm")),
+              _vec(c.get("max_abs_v_rad_s")), _vec(c.get("saturated_fraction")),
+              "yes" if c["admissible"] else f"no: {c['why_not']}"]
+             for c in recommendation["candidates"]]))
+    return parts
+
+
 def _report_md(*, T: float, claims: Sequence[Mapping[str, Any]],
                verdicts_by_T: Mapping[float, Mapping[str, str]],
                analysis_rows: Sequence[Mapping[str, Any]], tde: Mapping[str, Any],
@@ -621,30 +650,7 @@ def _report_md(*, T: float, claims: Sequence[Mapping[str, Any]],
         ["loop", "figure", "where", "T [ms]", "rho", "growth [1/s]", "freq [Hz]", "stable"],
         [[r["controller"], r["figure"], r["where"], r["T"] * 1e3, r["rho"], r["growth"],
           r["freq"], r["stable"]] for r in analysis_rows]))
-    parts += ["", "## What the toolkit recommends instead", ""]
-    if recommendation and recommendation.get("why"):
-        parts += [recommendation["why"], ""]
-        if recommendation.get("metrics20"):
-            parts.append(_md_table(
-                ["joint", "RMS (20 s) [rad]", "max abs(e), last 5 s [rad]", "abs(e) at 20 s [rad]",
-                 "peak torque [N m]", "diverged"],
-                [[r["joint"], r["rms"], r["max_e_last_5s"], r["e_at_end"], r["peak_torque"],
-                  r["diverged"]] for r in recommendation["metrics20"]]))
-    else:
-        parts.append("No candidate was predicted stable at every checked configuration.")
-    if recommendation and recommendation.get("candidates"):
-        parts += ["", "Every candidate (saturation on; torques in N m, velocities in rad/s):", ""]
-        parts.append(_md_table(
-            ["candidate", "predicted growth [1/s]", "worst RMS error [rad]",
-             "peak torque [N m]", "peak chatter, 0.5 s pieces [N m]", "chatter, last 5 s [N m]",
-             "max abs(q̇) [rad/s]",
-             "saturated fraction", "admissible"],
-            [[c["label"], c["predicted_growth_per_s"], c.get("worst_rms_rad"),
-              _vec(c.get("peak_torque_Nm")), _vec(c.get("chatter_Nm")),
-              _vec(c.get("chatter_last_5s_Nm")),
-              _vec(c.get("max_abs_v_rad_s")), _vec(c.get("saturated_fraction")),
-              "yes" if c["admissible"] else f"no: {c['why_not']}"]
-             for c in recommendation["candidates"]]))
+    parts += _recommendation_md(recommendation)
     if large:
         parts += ["", *_large_md(large)]
     for sec in sections:  # each with its own "## " heading
