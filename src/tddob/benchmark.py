@@ -45,14 +45,23 @@ __all__ = ["run_benchmark", "format_table", "plot_report", "chain_urdf", "headli
            "batched", "TARGETS", "HEADLINE_CONTROLLERS", "per_call"]
 
 #: the headline's controllers: row label -> (registry name, parameters); the labels
-#: are the controller spellings of every surface (``name:key=value,...``)
+#: are the controller spellings of every surface (``name:key=value,...``), except STD
+#: DOB's damping, which is per joint: ``D = 10 M_ii`` is D_i = 10 1/s x M(q0)_ii
+#: (:func:`_scenario`; a scalar D = 10 N m s/rad over-damps the Panda's wrist, whose
+#: inertia is 0.007 kg m^2, and its torque chatters at the sampling rate)
 HEADLINE_CONTROLLERS: dict[str, tuple[str, dict[str, Any]]] = {
     "pd": ("pd", {}),
     "tddob:accel=sensor": ("tddob", {"accel": "sensor"}),
     "tddob:accel=estimated": ("tddob", {"accel": "estimated"}),
-    "stddob:K=1,D=10": ("stddob", {"K": 1.0, "D": 10.0}),
+    "stddob:K=1,D=10 M_ii": ("stddob", {"K": 1.0}),
     "dob:g=100": ("dob", {"g": 100.0}),
 }
+#: M̂ = scale x M(q0) per controller (0.5 unless named): TD DOB with the accelerometer
+#: chatters with 0.5 (the torque steps by 3.4 N m a sample on joint 3: the measured
+#: acceleration jumps with the Coulomb friction's sign, and M̂ passes it to the torque)
+MHAT_SCALE = {"tddob:accel=sensor": 0.25}
+#: STD DOB's damping per unit of the joint's inertia [1/s]: D_i = STD_DAMPING x M(q0)_ii
+STD_DAMPING = 10.0
 #: the two sensor settings: exact, and an encoder with noise
 SENSORS: dict[str, dict[str, Any] | None] = {
     "exact": None,
@@ -222,18 +231,24 @@ def _robot_costs(robot: Any, *, quick: bool, T: float = 1e-3, Fc: float = 0.5,
 
 def _scenario(robot_name: str, robot: Any, label: str, sensors: str, *, duration: float,
               seed: int = 0) -> Any:
-    """The headline's run: the middle of the joint ranges, M̂ = 0.5 M(q0) (the TDE
-    condition holds near q0), Kp = 100, Kd = 20, a 0.1 rad quintic move over 1 s then a
-    hold, friction Fc = 0.5 N m + Fv = 0.3 N m s/rad on every joint, one plant step per
-    instant (the default "auto" takes 4 here: the ratio would be to four ABA calls)."""
+    """The headline's run: the middle of the joint ranges, M̂ = 0.5 M(q0) (0.25 M(q0) for
+    TD DOB with the accelerometer, :data:`MHAT_SCALE`; the TDE condition holds near q0),
+    Kp = 100, Kd = 20, STD DOB's damping D_i = 10 M(q0)_ii, a 0.1 rad quintic move over
+    1 s then a hold, friction Fc = 0.5 N m + Fv = 0.3 N m s/rad on every joint, one plant
+    step per instant (the default "auto" takes 4 here: the ratio would be to four ABA
+    calls). Every one of these loops holds on the Panda (its verdict is computed in each
+    row: ``stable``)."""
     import numpy as np
 
     from tddob.scenario import Scenario
 
     lo, hi = robot.position_limits
     q0 = np.where(np.isfinite(lo) & np.isfinite(hi), 0.5 * (lo + hi), 0.0)
-    Mhat = 0.5 * robot.mass_matrix(robot.configuration(q0))
+    M = robot.mass_matrix(robot.configuration(q0))
+    Mhat = MHAT_SCALE.get(label, 0.5) * M
     name, params = HEADLINE_CONTROLLERS[label]
+    if name == "stddob":
+        params = {**params, "D": (STD_DAMPING * np.diag(M)).tolist()}
     return Scenario.from_dict({
         "robot": robot_name, "controller": name, "params": params, "Kp": 100.0, "Kd": 20.0,
         "mhat": Mhat.tolist(), "friction": {"Fc": 0.5, "Fv": 0.3},
