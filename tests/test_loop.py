@@ -93,6 +93,25 @@ def test_the_three_strategies_agree(two_link: Robot, name: str, params: dict, mh
     assert_same(batch[0], slow, tol)
 
 
+def test_fused_saturating_chunk_is_not_poisoned_by_its_unsaturated_pass(two_link: Robot):
+    """The fused loop first runs a chunk as if no torque saturated; with K = 1e12 that
+    unsaturated pass overflows within a few instants. The saturating re-run must start
+    from the chunk as it was (it used to read the pass's inf through zero coefficients and
+    report a divergence at t = 7 ms that the reference loop never has)."""
+    plant = Plant(two_link, friction=Friction(Fc=5.0, Fv=3.0), tau_limit=[1000.0, 1000.0])
+    ref = Step(Q0, QF)
+
+    def make() -> Any:
+        return build("stddob", nv=2, Mhat=MHAT, T=T, Kp=100.0, Kd=20.0, K=1e12)
+
+    kw = dict(duration=0.05, q0=Q0, seed=0, check_reference="ignore")
+    fused = simulate(plant, make(), ref, loop="fused", **kw)
+    slow = simulate(plant, make(), ref, loop="reference", **kw)
+    assert slow.diverged_at is None and np.abs(slow.tau_applied).max() == 1000.0
+    assert np.isfinite(fused.tau_cmd).all()
+    assert_same(fused, slow)
+
+
 def test_loop_argument_and_T_given_once(two_link: Robot) -> None:
     c = build("pd", nv=2, Mhat=MHAT, T=T, Kp=100.0, Kd=20.0)
     plant = Plant(two_link)

@@ -187,11 +187,15 @@ def run_fused(arm: Arm, plant: Any, controller: Any, law: LinearLaw, reference: 
             ts = np.arange(k0, k0 + r) * cfg.T
             _chunk_inputs(ch, reference, arm, ts, r)
             sat = None
+            before = C[:r + 2].copy() if optimistic else None
             if fast or optimistic:
                 _fast_steps(ch, r, arm, g if fast else g_fast)
             if fast or (optimistic and not (np.abs(ch.block(TC, r)) > lim_all).any()):
                 pass  # (no torque reached a limit: the tight loop's chunk is exact)
             else:
+                if before is not None:  # the chunk as it was before the tight pass: its
+                    C[:r + 2] = before  # unsaturated values may have overflowed, and an
+                    # inf times a zero coefficient of the saturating products is NaN
                 sat = _steps(ch, r, k0, ts, arm, g, law, sensors, G, merged, lim_c)
             end = _chunk_end(ch, r, k0, cfg, out)
             if sat is not None and G is not None and clip:
