@@ -14,9 +14,11 @@ editable, with the extras the command needs; the install builds the compiled loo
 from __future__ import annotations
 
 import hashlib
+import json
 import os
 import subprocess
 import sys
+import time
 import venv
 from pathlib import Path
 
@@ -42,7 +44,8 @@ def ensure_venv(extras: str) -> None:
     """Create .venv if needed and install tddob[extras] when pyproject.toml changed."""
     if sys.version_info < (3, 10):  # noqa: UP036 (run.py may meet an older python3)
         sys.exit(f"tddob needs Python >= 3.10, this is {sys.version.split()[0]}")
-    if not PY.exists():
+    fresh = not PY.exists()
+    if fresh:
         print(f"[run.py] creating {VENV.name}/ ...", flush=True)
         venv.EnvBuilder(with_pip=True, clear=True).create(VENV)
     stamp_file = VENV / ".tddob-install-stamp"
@@ -51,9 +54,15 @@ def ensure_venv(extras: str) -> None:
         return
     print(f"[run.py] installing tddob[{extras}] into {VENV.name}/ ...", flush=True)
     pip = [str(PY), "-m", "pip", "--disable-pip-version-check"]
+    start = time.time()
     subprocess.run([*pip, "install", "-q", "--upgrade", "pip"], check=True)
     subprocess.run([*pip, "install", "-q", "-e", f".[{extras}]"], check=True, cwd=ROOT)
     stamp_file.write_text(want + "\n")
+    # how long it took (what `tddob bench` prints as the install time of this venv)
+    (VENV / ".tddob-install.json").write_text(json.dumps({
+        "seconds": round(time.time() - start, 1), "extras": extras,
+        "finished_utc": time.strftime("%Y-%m-%d %H:%M:%S", time.gmtime()),
+        "venv_created": fresh}) + "\n")
     # said once, at install: which closed loop runs (the compiled kernel or the Python loops)
     subprocess.run([str(PY), "-c", "from tddob._kernel import status; print('[run.py] ' + "
                     "status())"], cwd=ROOT)

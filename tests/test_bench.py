@@ -89,6 +89,32 @@ def test_quick_benchmark_reports_every_row_and_target(tmp_path, capsys):
     runs_only = dict(saved, context=None, targets={
         k: v for k, v in saved["targets"].items() if k.startswith(("simulate[", "batch_B"))})
     assert "context:" not in format_table(runs_only)
+    assert set(saved["install"]) >= {"kernel", "kernel_build_s", "install_s"}
+    assert saved["install"]["kernel"] in text
+
+
+def test_install_times_read_the_build_and_run_py_records(tmp_path, monkeypatch):
+    """The bench prints the kernel's build time (written by its CMake build) and the
+    install time run.py recorded in the venv; a venv without the record says so."""
+    import sys
+
+    from tddob._kernel import load
+    from tddob.benchmark import _kernel_line, install_times
+
+    monkeypatch.setattr(sys, "prefix", str(tmp_path))
+    none = install_times()
+    assert none["install_s"] is None and "not installed by run.py" in _kernel_line(none)
+    (tmp_path / ".tddob-install.json").write_text(json.dumps(
+        {"seconds": 123.4, "extras": "dev", "finished_utc": "2026-12-18 10:00:00",
+         "venv_created": True}))
+    got = install_times()
+    assert got["install_s"] == 123.4 and got["venv_created"] is True
+    line = _kernel_line(got)
+    assert "install into a fresh venv took 123 s" in line
+    if load()[0] is not None:
+        assert got["kernel_build_s"] is None or got["kernel_build_s"] > 0
+    (tmp_path / ".tddob-install.json").write_text("{not json")
+    assert install_times()["install_s"] is None
 
 
 def test_long_run_child_prints_one_json_line():

@@ -42,7 +42,7 @@ from pathlib import Path
 from typing import Any
 
 __all__ = ["run_benchmark", "format_table", "plot_report", "chain_urdf", "headline",
-           "batched", "TARGETS", "HEADLINE_CONTROLLERS", "per_call"]
+           "batched", "TARGETS", "HEADLINE_CONTROLLERS", "per_call", "install_times"]
 
 #: the headline's controllers: row label -> (registry name, parameters); the labels
 #: are the controller spellings of every surface (``name:key=value,...``), except STD
@@ -552,7 +552,8 @@ def run_benchmark(*, quick: bool = False, out: str | Path | None = "benchmarks/o
 
     Returns:
         ``headline``, ``batched``, ``context``, ``targets`` (key -> description, value,
-        limit, met, and for the run targets stable) and the versions.
+        limit, met, and for the run targets stable), ``install`` (:func:`install_times`)
+        and the versions.
     """
     import numpy as np
     import pinocchio as pin
@@ -569,7 +570,7 @@ def run_benchmark(*, quick: bool = False, out: str | Path | None = "benchmarks/o
         "machine": platform.machine(), "note": "medians; ratios to pin.aba of the same "
         "robot in the same run are the figures to compare (absolute times move with load)",
         "headline": head, "batched": batch, "context": ctx,
-        "targets": _targets(head, batch, ctx),
+        "targets": _targets(head, batch, ctx), "install": install_times(),
     }
     if out is not None:
         from tddob.io import json_ready, write_json
@@ -618,17 +619,48 @@ def plot_report(report: dict[str, Any], path: str | Path) -> Path:
     return write_bytes(path, buf.getvalue())
 
 
-def _kernel_line() -> str:
-    """Whether the compiled loop is built here (and against which libpinocchio)."""
-    from tddob._kernel import load
+def install_times() -> dict[str, Any]:
+    """How this environment was installed: ``kernel_build_s`` (the compiled loop's compile
+    and link, written by its CMake build; None where it is not built), ``install_s`` (the
+    whole ``pip install`` run.py made into this venv, dependencies included, and whether
+    that venv was fresh; None where run.py did not install it), ``kernel`` (the status)."""
+    import importlib
 
-    ext, why = load()
-    if ext is None:
-        return f"compiled loop: not available ({why})"
-    import tddob._kernel._build_info as info  # type: ignore[import-not-found]
+    from tddob._kernel import load, status
 
-    return (f"compiled loop: built against libpinocchio {info.LIBPINOCCHIO} (install time "
-            "from a fresh clone: docs/performance.md)")
+    out: dict[str, Any] = {"kernel": status(), "kernel_build_s": None, "install_s": None,
+                           "venv_created": None, "installed_utc": None}
+    ext, _why = load()
+    if ext is not None:
+        info = importlib.import_module("tddob._kernel._build_info")
+        out["kernel_build_s"] = getattr(info, "BUILD_SECONDS", None)
+        out["libpinocchio"] = info.LIBPINOCCHIO
+    rec = Path(sys.prefix) / ".tddob-install.json"
+    try:
+        got = json.loads(rec.read_text())
+        out.update(install_s=float(got["seconds"]), venv_created=bool(got["venv_created"]),
+                   installed_utc=str(got["finished_utc"]))
+    except (OSError, ValueError, KeyError, TypeError):
+        pass
+    return out
+
+
+def _kernel_line(times: dict[str, Any] | None = None) -> str:
+    """Whether the compiled loop is built here, and how long its build and the install
+    took (:func:`install_times`)."""
+    t = install_times() if times is None else times
+    parts = [t["kernel"]]
+    if t.get("libpinocchio"):
+        parts.append(f"against libpinocchio {t['libpinocchio']}")
+    if t["kernel_build_s"] is not None:
+        parts.append(f"its compile and link took {t['kernel_build_s']:.0f} s")
+    if t["install_s"] is not None:
+        what = "a fresh venv" if t["venv_created"] else "an existing venv"
+        parts.append(f"run.py's install into {what} took {t['install_s']:.0f} s "
+                     f"(dependencies included, {t['installed_utc']} UTC)")
+    else:
+        parts.append("this venv was not installed by run.py (no install time on record)")
+    return "; ".join(parts)
 
 
 def _met(flag: bool | None) -> str:
@@ -666,7 +698,7 @@ def format_table(report: dict[str, Any]) -> str:
         lines.append(f"two threads: {tr['wall_1_s']:.3f} s on 1, {tr['wall_2_s']:.3f} s on 2: "
                      f"{tr['speedup']:.2f}x faster (target >= {tr['limit']:g}x) "
                      f"{_met(tr['met'])}")
-    lines.append(_kernel_line())
+    lines.append(_kernel_line(report.get("install")))
     ctx = report.get("context")
     if ctx:
         lines += ["", "context: per call, as a ratio to pin.aba on the same robot "

@@ -36,12 +36,24 @@ target_compile_features(_ext PRIVATE cxx_std_17)
 set_target_properties(_ext PROPERTIES INSTALL_RPATH "$ORIGIN/../../cmeel.prefix/lib")
 install(TARGETS _ext LIBRARY DESTINATION tddob/_kernel)
 
-# what the module was built against, read before it is loaded (tddob._kernel)
+# what the module was built against, read before it is loaded (tddob._kernel), and how
+# long this build of it took (compile and link: a target that always runs before the
+# module's compile stamps the start; the module's post-build step writes the file)
 execute_process(COMMAND "${Python_EXECUTABLE}" -c
   "import importlib.metadata as m; print(m.version('libpinocchio') + ';' + m.version('cmeel-boost'))"
   OUTPUT_VARIABLE BUILT_AGAINST OUTPUT_STRIP_TRAILING_WHITESPACE COMMAND_ERROR_IS_FATAL ANY)
 list(GET BUILT_AGAINST 0 BUILT_LIBPINOCCHIO)
 list(GET BUILT_AGAINST 1 BUILT_BOOST)
-file(WRITE "${CMAKE_CURRENT_BINARY_DIR}/_build_info.py"
-  "# written by CMake at build time\nLIBPINOCCHIO = \"${BUILT_LIBPINOCCHIO}\"\nCMEEL_BOOST = \"${BUILT_BOOST}\"\n")
-install(FILES "${CMAKE_CURRENT_BINARY_DIR}/_build_info.py" DESTINATION tddob/_kernel)
+set(BUILD_START "${CMAKE_CURRENT_BINARY_DIR}/_build_start")
+set(BUILD_INFO "${CMAKE_CURRENT_BINARY_DIR}/_build_info.py")
+add_custom_target(tddob_build_start
+  COMMAND "${Python_EXECUTABLE}" -c
+    "import sys, time; open(sys.argv[1], 'w').write(repr(time.time()))" "${BUILD_START}"
+  VERBATIM)
+add_dependencies(_ext tddob_build_start)
+add_custom_command(TARGET _ext POST_BUILD
+  COMMAND "${Python_EXECUTABLE}" -c
+    "import sys, time; open(sys.argv[1], 'w').write('# written by CMake at build time\\nLIBPINOCCHIO = %r\\nCMEEL_BOOST = %r\\nBUILD_SECONDS = %.1f\\n' % (sys.argv[2], sys.argv[3], time.time() - float(open(sys.argv[4]).read())))"
+    "${BUILD_INFO}" "${BUILT_LIBPINOCCHIO}" "${BUILT_BOOST}" "${BUILD_START}"
+  VERBATIM)
+install(FILES "${BUILD_INFO}" DESTINATION tddob/_kernel)
