@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["torque_evidence", "CHATTER", "SWING"]
+__all__ = ["torque_evidence", "CHATTER", "SWING", "line_slope", "piece_centres"]
 
 #: RMS torque step per sample, over the effort limit, from which the torque chatters
 CHATTER = 0.02
@@ -36,8 +36,10 @@ SWING = 0.5
 
 
 def torque_evidence(t: np.ndarray, tau: np.ndarray, tau_cmd: np.ndarray | None,
-                    limit: Any, edges: np.ndarray, start: int) -> dict[str, Any]:
-    """The torque's numbers over rows [start, N) cut at ``edges`` (relative to start)."""
+                    limit: Any, edges: np.ndarray, start: int,
+                    centres: np.ndarray | None = None) -> dict[str, Any]:
+    """The torque's numbers over rows [start, N) cut at ``edges`` (relative to start);
+    ``centres``: the pieces' mean instants (:func:`piece_centres`), when already known."""
     tau = np.asarray(tau, dtype=float)[start:]
     n, nv = tau.shape
     lim = None if limit is None else np.broadcast_to(np.asarray(limit, dtype=float), (nv,))
@@ -45,8 +47,11 @@ def torque_evidence(t: np.ndarray, tau: np.ndarray, tau_cmd: np.ndarray | None,
         lim = np.where(np.isfinite(lim) & (lim > 0), lim, np.nan)
     out: dict[str, Any] = {"limit": None if lim is None else
                            [None if not math.isfinite(x) else float(x) for x in lim]}
-    clipped = (np.zeros(n, dtype=bool) if tau_cmd is None else
-               np.any(np.asarray(tau_cmd, dtype=float)[start:] != tau, axis=1))
+    clipped = np.zeros(n, dtype=bool)
+    if tau_cmd is not None:
+        differs = np.asarray(tau_cmd, dtype=float)[start:] != tau
+        if differs.any():  # (the per-row any() only where a limit clipped at all)
+            clipped = differs.any(axis=1)
     last = slice(int(edges[-2]), n)
     out["at_limit"] = float(clipped.mean()) if n else 0.0
     out["at_limit_last"] = float(clipped[last].mean()) if n else 0.0
@@ -64,14 +69,44 @@ def torque_evidence(t: np.ndarray, tau: np.ndarray, tau_cmd: np.ndarray | None,
                    swing=float(np.nanmax(sw)))
     else:
         out.update(chatter=math.nan, chatter_joint=int(np.argmax(step)), swing=math.nan)
-    pieces = list(zip(edges[:-1], edges[1:], strict=True))
-    var = np.array([np.abs(tau[a:b] - tau[a:b].mean(axis=0)).max() if b > a else 0.0
-                    for a, b in pieces])
     tt = np.asarray(t, dtype=float)[start:]
-    centres = np.array([tt[a:b].mean() for a, b in pieces])
+    var = _piece_variation(tau, edges)
+    if centres is None:
+        centres = piece_centres(tt, edges)
     scale = float(np.nanmax(lim)) if lim is not None and np.any(np.isfinite(lim)) else \
         max(float(np.abs(tau).max()), 1.0)
     out["variation"] = (float(var[0]), float(var[-1]))
-    out["rate"] = (float(np.polyfit(centres, np.log(np.maximum(var, 1e-12 * scale)), 1)[0])
-                   if len(pieces) > 1 and tt[-1] > tt[0] else math.nan)
+    out["rate"] = (line_slope(centres, np.log(np.maximum(var, 1e-12 * scale)))
+                   if len(edges) > 2 and tt[-1] > tt[0] else math.nan)
     return out
+
+
+def line_slope(x: np.ndarray, y: np.ndarray) -> float:
+    """The least-squares slope of y against x (m,) (``np.polyfit(x, y, 1)[0]`` to rounding:
+    sum dx dy / sum dx^2 about the means, without polyfit's SVD; x must vary). A flat y
+    has slope 0 exactly (polyfit gives a rounding residue of about 1e-15 there)."""
+    dy = y - y.mean()
+    if not dy.any():
+        return 0.0
+    dx = x - x.mean()
+    return float(dx @ dy / (dx @ dx))
+
+
+def piece_centres(t: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    """The mean instant of each piece [edges[i], edges[i + 1]) of t (NaN for an empty one)."""
+    counts = np.diff(edges)
+    if counts.size and counts.min() > 0:
+        return np.add.reduceat(t, edges[:-1]) / counts
+    return np.array([t[a:b].mean() if b > a else math.nan
+                     for a, b in zip(edges[:-1], edges[1:], strict=True)])
+
+
+def _piece_variation(tau: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    """Per piece: max |tau - the piece's mean| over its rows and joints (0 for an empty one)."""
+    counts = np.diff(edges)
+    if counts.size and counts.min() > 0:
+        means = np.add.reduceat(tau, edges[:-1], axis=0) / counts[:, None]
+        dev = np.abs(tau - np.repeat(means, counts, axis=0))
+        return np.maximum.reduceat(dev, edges[:-1], axis=0).max(axis=1)
+    return np.array([np.abs(tau[a:b] - tau[a:b].mean(axis=0)).max() if b > a else 0.0
+                     for a, b in zip(edges[:-1], edges[1:], strict=True)])

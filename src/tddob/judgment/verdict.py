@@ -65,7 +65,7 @@ import numpy as np
 
 from tddob.judgment.causes import diagnose
 from tddob.judgment.prediction import predict
-from tddob.judgment.torque import CHATTER, torque_evidence
+from tddob.judgment.torque import CHATTER, line_slope, piece_centres, torque_evidence
 
 if TYPE_CHECKING:
     from tddob.model.robot import Robot
@@ -272,38 +272,53 @@ def _pred_growth(p: dict[str, Any]) -> float:
 def fit_window(t: np.ndarray, v_ref: np.ndarray, a_ref: np.ndarray) -> tuple[int, int]:
     """[start, end) rows of the fit window (see the module docstring)."""
     n = int(t.size)
-    moving = np.flatnonzero(np.any(v_ref != 0.0, axis=1) | np.any(a_ref != 0.0, axis=1))
-    rest = 0 if moving.size == 0 else int(moving[-1]) + 1
+    rest = max(_last_nonzero_row(v_ref), _last_nonzero_row(a_ref)) + 1
     if n - rest < n // 5:
         rest = 0
     return rest + (n - rest) // 2, n
 
 
-def _envelope_rate(t: np.ndarray, x: np.ndarray, edges: np.ndarray,
-                   floor: float) -> tuple[np.ndarray, float]:
-    """(per-piece max |x|, least-squares slope of its log against the pieces' centres)."""
-    pieces = list(zip(edges[:-1], edges[1:], strict=True))
-    env = np.array([np.abs(x[a:b]).max() for a, b in pieces])
-    centres = np.array([t[a:b].mean() for a, b in pieces])
-    if len(pieces) < 2 or centres[-1] <= centres[0]:
-        return env, math.nan
-    return env, float(np.polyfit(centres, np.log(np.maximum(env, floor)), 1)[0])
+def _last_nonzero_row(x: np.ndarray) -> int:
+    """The last row of x (N, nv) with a nonzero (or NaN) entry, -1 when none (one search
+    from the end of the flat array: a per-row any() over nv columns costs ten times more)."""
+    x = np.asarray(x)
+    nz = x.reshape(-1) != 0.0
+    if not nz.any():
+        return -1
+    return (nz.size - 1 - int(nz[::-1].argmax())) // x.shape[1]
 
 
-def _rates(t: np.ndarray, e: np.ndarray, de: np.ndarray | None, edges: np.ndarray,
+def _envelope_rate(centres: np.ndarray, env: np.ndarray, floor: float) -> float:
+    """The least-squares slope of ln(max(env, floor)) against the pieces' centres (NaN with
+    fewer than two pieces or no time between them)."""
+    if env.size < 2 or centres[-1] <= centres[0]:
+        return math.nan
+    return line_slope(centres, np.log(np.maximum(env, floor)))
+
+
+def _envelope(x: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    """Per piece [edges[i], edges[i + 1]) (none empty): max over its rows and joints of |x|
+    (per joint first: a max along rows of nv columns is the slow direction)."""
+    return np.maximum.reduceat(np.abs(x), edges[:-1], axis=0).max(axis=1)
+
+
+def _rates(centres: np.ndarray, span: float, e: np.ndarray, de: np.ndarray | None,
+           edges: np.ndarray,
            floor: float) -> tuple[np.ndarray, dict[str, float], float, str, float, bool]:
     """(envelope of e, the rates, the worst rate, which evidence it is, its growth factor
-    r x span, whether that evidence's envelope ends above where its fit starts)."""
-    late = edges[N_WINDOWS // 2:]
-    env, r_e = _envelope_rate(t, e, edges, floor * 1e-3)
-    r_el = _envelope_rate(t, e, late, floor * 1e-3)[1]
+    r x span, whether that evidence's envelope ends above where its fit starts). The late
+    fits are over the last half of the pieces (``N_WINDOWS // 2`` on)."""
+    h = N_WINDOWS // 2
+    env = _envelope(e, edges)
+    r_e = _envelope_rate(centres, env, floor * 1e-3)
+    r_el = _envelope_rate(centres[h:], env[h:], floor * 1e-3)
     rates = {"error": r_e, "error_late": r_el}
-    envs = {"error": env, "error_late": env[N_WINDOWS // 2:]}
+    envs = {"error": env, "error_late": env[h:]}
     if de is not None:
-        env_d, rates["error_rate"] = _envelope_rate(t, de, edges, ABS_FLOOR)
-        rates["error_rate_late"] = _envelope_rate(t, de, late, ABS_FLOOR)[1]
-        envs.update(error_rate=env_d, error_rate_late=env_d[N_WINDOWS // 2:])
-    span = float(t[-1] - t[0])
+        env_d = _envelope(de, edges)
+        rates["error_rate"] = _envelope_rate(centres, env_d, ABS_FLOOR)
+        rates["error_rate_late"] = _envelope_rate(centres[h:], env_d[h:], ABS_FLOOR)
+        envs.update(error_rate=env_d, error_rate_late=env_d[h:])
     creep = (de is not None and math.isfinite(rates["error_rate"])
              and rates["error_rate"] * span < -math.log(GROWTH_FACTOR))
     # the whole window: |e| (unless it creeps to an offset) and |ė|, each on its own
@@ -356,8 +371,9 @@ def envelope_verdict(t: Any, e: Any, de: Any = None, *, start: int = 0,
         dw = np.asarray(de, dtype=float).reshape(t.size, -1)[start:]
         if not np.all(np.isfinite(dw)):
             dw = None
-    env, rates, rate, worst, trend, rises = _rates(tw, e, dw, edges, floor)
     span = float(tw[-1] - tw[0])
+    centres = piece_centres(tw, edges)
+    env, rates, rate, worst, trend, rises = _rates(centres, span, e, dw, edges, floor)
     window = (float(tw[0]), float(tw[-1]))
     envelope = (float(env[0]), float(env[-1]))
     last = e[edges[-2]:]
@@ -369,7 +385,7 @@ def envelope_verdict(t: Any, e: Any, de: Any = None, *, start: int = 0,
     amplitude = float(0.5 * (last[:, j].max() - last[:, j].min()))
     tq: dict[str, Any] | None = None
     if tau is not None:
-        tq = torque_evidence(t, tau, tau_cmd, tau_limit, edges, start)
+        tq = torque_evidence(t, tau, tau_cmd, tau_limit, edges, start, centres)
         sat = float(tq["at_limit"])
         sat_last = float(tq["at_limit_last"])
         rates["torque"] = tq["rate"]
