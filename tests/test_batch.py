@@ -184,7 +184,9 @@ def test_an_arm_with_a_mimic_joint_batches_arm_by_arm_and_equals_single_runs():
         return [build("stddob", nv=1, Mhat=np.eye(1) * 0.05, T=T, Kp=100.0, Kd=20.0)
                 for _ in plants]
 
-    br = simulate_batch(plants, make(), refs, T=T, duration=0.1, q0=[0.0], check_reference="ignore")
+    br = simulate_batch(plants, make(), refs, T=T, duration=0.1, q0=[0.0], check_reference="ignore",
+                        loop="python")  # (the kernel's own: tests/test_kernel.py)
+    assert br[0].metadata["loop"] == "batched"
     for b, c in enumerate(make()):
         single = simulate(plants[b], c, refs[b], T=T, duration=0.1, q0=[0.0],
                           check_reference="ignore", substeps=br[b].metadata["substeps"])

@@ -55,8 +55,11 @@ def test_every_strategy_follows_the_interface(two_link: Robot, key: str, name: s
     fused = simulate(plant, make(), ref, loop="fused", **kw)
     assert slow.diverged_at is None and fused.metadata["loop"] == "fused"
     assert_same(fused, slow)
+    # the Python batched loop (auto takes the kernel where built: tests/test_kernel.py)
     batch = simulate_batch(plant, [make(), make()], ref, T=T, duration=0.15, q0=Q0,
-                           seeds=[7, 8], log_every=2, check_reference="ignore", **sub)
+                           seeds=[7, 8], log_every=2, check_reference="ignore", loop="python",
+                           **sub)
+    assert batch[0].metadata["loop"] == "batched"
     assert_same(batch[0], slow)
     assert batch[0].metadata["interface"] == slow.metadata["interface"] \
         == fused.metadata["interface"]
@@ -211,8 +214,11 @@ def test_anti_windup_on_every_strategy(two_link: Robot, mode: dict) -> None:
     slow = simulate(plant, make(), ref, loop="reference", **kw)
     assert_same(simulate(plant, make(), ref, loop="fused", **kw), slow)
     batch = simulate_batch(plant, [make(), make()], ref, T=T, duration=0.15, q0=Q0,
-                           seeds=[3, 4], check_reference="ignore")
+                           seeds=[3, 4], check_reference="ignore", loop="python")
     assert_same(batch[0], slow)
+    auto = simulate_batch(plant, [make(), make()], ref, T=T, duration=0.15, q0=Q0,
+                          seeds=[3, 4], check_reference="ignore")  # the kernel where built
+    assert_same(auto[0], slow)
 
 
 def test_anti_windup_is_one_law_when_nothing_saturates_and_differs_when_it_does(
@@ -342,7 +348,9 @@ def test_jitter_matches_an_independent_piecewise_integration(two_link: Robot) ->
     np.testing.assert_allclose(y[2:], r.v[20], atol=1e-7)
 
 
-def test_a_batch_of_arms_with_different_interfaces_equals_each_alone(two_link: Robot) -> None:
+@pytest.mark.parametrize("loop", ["python", "auto"])  # auto: the kernel where built
+def test_a_batch_of_arms_with_different_interfaces_equals_each_alone(two_link: Robot,
+                                                                     loop: str) -> None:
     plants = [Plant(two_link, friction=FRICTION, interface=Interface(jitter=5e-4)),
               Plant(two_link, friction=FRICTION),
               Plant(two_link, friction=FRICTION,
@@ -353,7 +361,8 @@ def test_a_batch_of_arms_with_different_interfaces_equals_each_alone(two_link: R
         return build("stddob", nv=2, Mhat=MHAT, T=T, Kp=100.0, Kd=20.0)
 
     kw = dict(duration=0.1, q0=Q0, check_reference="ignore", substeps=2)
-    batch = simulate_batch(plants, [make() for _ in plants], ref, T=T, seeds=[1, 2, 3], **kw)
+    batch = simulate_batch(plants, [make() for _ in plants], ref, T=T, seeds=[1, 2, 3],
+                           loop=loop, **kw)
     for b, plant in enumerate(plants):
         alone = simulate(plant, make(), ref, seed=b + 1, loop="reference", **kw)
         assert_same(batch[b], alone)

@@ -1,10 +1,13 @@
 """tddob.loop.kernel: the compiled loop equals the reference loop (the oracle) on every
-built-in law x the strategy tests' plants, its model is the Robot's own, and where it
-cannot run ``loop="kernel"`` refuses with one line while ``loop="auto"`` falls back."""
+built-in law x the strategy tests' plants, the plant's interface (rate limit, drive
+gravity, jitter, missed cycles) and an arm with a mimic joint; its model is the Robot's
+own, and where it cannot run ``loop="kernel"`` refuses with one line while
+``loop="auto"`` falls back."""
 
 from __future__ import annotations
 
 import os
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -17,8 +20,17 @@ from tddob.loop import kernel as kernel_loop
 from tddob.loop import simulate, simulate_batch
 from tddob.model.catalog import robot_names
 from tddob.model.robot import Robot
-from tddob.plant import Friction, Plant
+from tddob.plant import (
+    Friction,
+    Interface,
+    Plant,
+    Sensors,
+    SinusoidDisturbance,
+    StepDisturbance,
+    Stribeck,
+)
 from tddob.references import Quintic, Step
+from test_interface import FRICTION, INTERFACES
 from test_loop import LAWS, MHAT, PID, PLANTS, Q0, QF, PIDSpec, T, assert_same
 
 EXT, WHY = _kernel.load()
@@ -107,13 +119,21 @@ def test_kernel_runs_a_registered_law(two_link: Robot) -> None:
 
 
 @needs_kernel
-@pytest.mark.parametrize("name", robot_names())
+@pytest.mark.parametrize("name", [*robot_names(), "mimic", "panda with mimic fingers"])
 def test_kernel_model_is_the_robots_own(name: str) -> None:
-    """M(q), h(q, v) and ABA of the serialised model equal Python's to 1e-14."""
+    """M(q), h(q, v), g(q) and ABA (CRBA and a solve with a mimic joint) of the
+    serialised model equal Python's to 1e-14."""
     import pinocchio as pin
 
-    robot = Robot.from_name(name)
+    from tddob.model.robot import forward_dynamics_function
+
+    from tddob.model.load import load_robot
+    from test_load import PANDA, _erd
+
+    robot = (_mimic() if name == "mimic" else load_robot(_erd(PANDA)) if name.endswith(
+        "fingers") else Robot.from_name(name))
     dyn = kernel_loop.dynamics(robot)
+    fd = forward_dynamics_function(robot.model)
     assert (dyn.nq, dyn.nv) == (robot.nq, robot.nv)
     rng = np.random.default_rng(1)
     model, data = robot.model, robot.model.createData()
@@ -124,7 +144,8 @@ def test_kernel_model_is_the_robots_own(name: str) -> None:
         M = np.triu(M) + np.triu(M, 1).T
         for got, want in ((dyn.mass(theta), M),
                           (dyn.bias(theta, v), pin.nonLinearEffects(model, data, q, v)),
-                          (dyn.aba(theta, v, tau), pin.aba(model, data, q, v, tau))):
+                          (dyn.gravity(theta), pin.computeGeneralizedGravity(model, data, q)),
+                          (dyn.aba(theta, v, tau), fd(model, data, q, v, tau))):
             scale = max(1.0, float(np.abs(want).max()))
             np.testing.assert_allclose(got, want, rtol=0, atol=1e-14 * scale)
 
@@ -192,4 +213,145 @@ def test_kernel_batch_per_arm_plants_laws_and_refusals(two_link: Robot) -> None:
     with pytest.raises(ConfigError, match="loop: 'kernel' cannot run this batch"):
         simulate_batch(plants[0], batched, ref, T=T, B=2, loop="kernel", **kw)
     rate = Plant(two_link, interface=Interface(tau_rate_limit=100.0))
-    assert simulate_batch(rate, make(), ref, T=T, **kw)[0].metadata["loop"] == "batched"
+    assert simulate_batch(rate, make(), ref, T=T, **kw)[0].metadata["loop"] == "kernel"
+
+
+#: the interface settings of test_interface, plus jitter with a disturbance under RK4
+#: sub-steps (a late period's two segments each evaluate d(t) at their own stage times)
+KERNEL_INTERFACES = {
+    **{key: dict(friction=FRICTION, **kw) for key, kw in INTERFACES.items()},
+    "jitter+missed+rate+sine, rk4 x 3": dict(
+        friction=FRICTION, disturbance=SinusoidDisturbance([3.0, -2.0], 7.0, 0.3),
+        interface=Interface(tau_rate_limit=[2500.0, 900.0], jitter=7e-4, missed_cycles=0.03),
+        sensors=Sensors(position_noise=1e-5, acceleration_noise=0.01)),
+}
+
+
+def _kw(key: str, name: str, params: dict, **kw: Any) -> dict[str, Any]:
+    """The run's step: RK4 x 3 for the disturbance case, RK4 x 2 for TD DOB with an
+    accelerometer (as test_interface), else the default Euler x 1."""
+    if key.endswith("rk4 x 3"):
+        kw.update(integrator="rk4", substeps=3)
+    elif name == "tddob" and params.get("accel") == "sensor":
+        kw.update(integrator="rk4", substeps=2)
+    else:
+        kw.update(substeps=1)
+    return kw
+
+
+@needs_kernel
+@pytest.mark.parametrize("key", list(KERNEL_INTERFACES))
+@pytest.mark.parametrize(("name", "params", "mhat"), LAWS)
+def test_kernel_follows_the_interface(two_link: Robot, key: str, name: str, params: dict,
+                                      mhat: Any) -> None:
+    """Every built-in law x the interface settings: the kernel equals the reference loop,
+    single and batched, and reports what the drive did as the Python loops do."""
+    plant = Plant(two_link, **KERNEL_INTERFACES[key])
+    ref = Quintic(Q0, QF, 0.2)
+
+    def make() -> Any:
+        return build(name, nv=2, Mhat=mhat, T=T, Kp=100.0, Kd=20.0, **params)
+
+    kw = _kw(key, name, params, duration=0.15, q0=Q0, log_every=2, check_reference="ignore")
+    slow = simulate(plant, make(), ref, loop="reference", seed=7, **kw)
+    fast = simulate(plant, make(), ref, seed=7, **kw)  # auto takes the kernel
+    assert fast.metadata["loop"] == "kernel" and "loop_reason" not in fast.metadata
+    assert slow.diverged_at is None and len(slow) == 76
+    tol = 1e-9 if params.get("estimator") == "position" else 1e-12  # as test_loop
+    assert_same(fast, slow, tol)
+    assert fast.metadata["interface"] == slow.metadata["interface"]
+    batch = simulate_batch(plant, [make(), make()], ref, T=T, seeds=[8, 7], loop="kernel",
+                           threads=2, **kw)
+    assert batch[1].metadata["loop"] == "kernel"
+    assert_same(batch[1], slow, tol)
+    assert batch[1].metadata["interface"] == slow.metadata["interface"]
+
+
+@needs_kernel
+def test_kernel_interface_counts_the_drive_and_divergence_stops_them(two_link: Robot) -> None:
+    """The report counts the instants the kernel ran: a loop that diverges under the
+    interface stops at the reference loop's instant with the same counts."""
+    plant = Plant(two_link, interface=Interface(tau_rate_limit=5e4, missed_cycles=0.1,
+                                                jitter=3e-4, drive_gravity=True))
+    wild = dict(nv=2, Mhat=MHAT, T=T, Kp=4e6, Kd=1e4)
+    kw = dict(duration=0.3, q0=Q0, v_bound=50.0, seed=2, check_reference="ignore",
+              substeps=1)
+    a = simulate(plant, build("pd", **wild), Step(QF), loop="kernel", **kw)
+    b = simulate(plant, build("pd", **wild), Step(QF), loop="reference", **kw)
+    assert b.diverged_at is not None and "diverged" in b.message
+    assert_same(a, b)
+    rep = a.metadata["interface"]
+    assert rep == b.metadata["interface"] and rep["instants"] == b.metadata["steps_done"]
+    assert rep["rate_limited_instants"] > 0 and rep["missed_instants"] > 0
+
+
+def _mimic() -> Robot:
+    robot = Robot.from_urdf(Path(__file__).parent / "data" / "hostile_urdf" / "joint_mimic.urdf")
+    assert robot.nv == 1 and robot.mimic_joints == {"j2": "j1"}
+    return robot
+
+
+#: every built-in law on the one-joint mimic arm (M about 0.06 kg m^2 on the move)
+MIMIC_MHAT = np.array([[0.05]])
+MIMIC_LAWS = [(name, {**params, "g": [80.0]} if "g" in params else params,
+               MIMIC_MHAT if mhat is MHAT else 0.5 * MIMIC_MHAT) for name, params, mhat in LAWS]
+MIMIC_PLANTS = {
+    "exact+coulomb": dict(friction=Friction(Fc=0.2, Fv=0.1)),
+    "noisy+stribeck+step+limits": dict(
+        friction=Friction(Fc=0.1, Fv=0.05, stribeck=Stribeck(Fs=0.15, vs=0.1)),
+        sensors=Sensors(position_noise=1e-5, velocity_noise=1e-4, acceleration_noise=0.01,
+                        counts_per_rev=2**18),
+        disturbance=StepDisturbance([0.2], 0.05), tau_limit=[8.0]),
+    "the whole interface": dict(
+        friction=Friction(Fc=0.1, Fv=0.05, smooth_velocity=0.5),
+        interface=Interface(tau_rate_limit=300.0, drive_gravity=True, jitter=5e-4,
+                            missed_cycles=0.03)),
+}
+
+
+@needs_kernel
+@pytest.mark.parametrize("plant_key", list(MIMIC_PLANTS))
+@pytest.mark.parametrize(("name", "params", "mhat"), MIMIC_LAWS)
+def test_kernel_runs_a_mimic_arm(name: str, params: dict, mhat: Any, plant_key: str) -> None:
+    """A follower joint (Pinocchio's ABA refuses it): the kernel steps it by CRBA and a
+    solve, as the Python loops do, single and batched."""
+    robot = _mimic()
+    plant = Plant(robot, **MIMIC_PLANTS[plant_key])
+    ref = Quintic([0.0], [0.3], 0.2)
+
+    def make() -> Any:
+        return build(name, nv=1, Mhat=mhat, T=T, Kp=100.0, Kd=20.0, **params)
+
+    kw = dict(duration=0.3, q0=[0.0], seed=5, log_every=2, check_reference="ignore",
+              substeps=1)
+    slow = simulate(plant, make(), ref, loop="reference", **kw)
+    fast = simulate(plant, make(), ref, **kw)
+    assert fast.metadata["loop"] == "kernel" and slow.diverged_at is None
+    tol = 1e-9 if params.get("estimator") == "position" else 1e-12
+    assert_same(fast, slow, tol)
+    assert fast.metadata.get("interface") == slow.metadata.get("interface")
+    batch = simulate_batch(plant, [make(), make()], ref, T=T, seeds=[5, 6], loop="kernel",
+                           **{k: v for k, v in kw.items() if k != "seed"})
+    assert_same(batch[0], slow, tol)
+
+
+@needs_kernel
+def test_kernel_runs_the_panda_behind_its_interface() -> None:
+    """The one large arm: libfranka's 1000 N m/s, a drive adding gravity, missed cycles."""
+    panda = Robot.from_name("panda")
+    plant = Plant(panda, friction=Friction(Fc=0.5, Fv=0.2, smooth_velocity=0.5),
+                  interface=Interface(tau_rate_limit=1000.0, drive_gravity=True,
+                                      missed_cycles=0.02, jitter=2e-4))
+    q0 = panda.coordinates(panda.neutral())
+    ref = Quintic(q0, q0 + 0.2, 0.1)
+
+    def make() -> Any:
+        return build("stddob", nv=panda.nv, Mhat=np.diag(np.full(panda.nv, 0.5)), T=T,
+                     Kp=100.0, Kd=20.0)
+
+    kw = dict(duration=0.06, q0=q0, seed=1, substeps=1, check_reference="ignore")
+    slow = simulate(plant, make(), ref, loop="reference", **kw)
+    fast = simulate(plant, make(), ref, loop="kernel", **kw)
+    assert_same(fast, slow)
+    assert fast.metadata["interface"] == slow.metadata["interface"]
+    assert slow.metadata["interface"]["rate_limited_instants"] > 0

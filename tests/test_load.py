@@ -92,13 +92,18 @@ def test_panda_by_path_loads_with_its_mimic_fingers_and_their_dynamics_are_the_p
 def test_an_arm_with_mimic_joints_runs_on_every_loop_strategy():
     from tddob.scenario import Scenario
 
+    from tddob import _kernel
+
     finals = []
-    for loop in ("reference", "fused"):
+    loops = ("reference", "fused") + (("kernel",) if _kernel.load()[0] is not None else ())
+    for loop in loops:
         s = Scenario(_erd(PANDA), controller="pd", duration=0.02, loop=loop)
         r = s.run()
         assert r.success, r.message
+        assert r.metadata["loop"] == loop
         finals.append(r.theta[-1])
-    assert np.allclose(finals[0], finals[1], atol=1e-9)
+    for final in finals[1:]:
+        assert np.allclose(finals[0], final, atol=1e-9)
 
 
 def test_locking_a_mimicked_joint_locks_its_follower_where_the_mimic_puts_it():

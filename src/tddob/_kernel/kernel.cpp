@@ -16,6 +16,9 @@
 #include <pinocchio/multibody/model.hpp>
 #include <pinocchio/serialization/model.hpp>
 
+#include <Eigen/LU>
+
+#include <algorithm>
 #include <cmath>
 #include <cstdint>
 #include <string>
@@ -29,28 +32,53 @@ using CRefV = Eigen::Ref<const Vec>;
 using RefM = Eigen::Ref<MatR>;
 using CRefM = Eigen::Ref<const MatR>;
 using Counters = Eigen::Ref<Eigen::Matrix<int64_t, Eigen::Dynamic, 1>>;
+using Flags = Eigen::Matrix<uint8_t, Eigen::Dynamic, 1>;
+using RefFlagsM =
+    Eigen::Ref<Eigen::Matrix<uint8_t, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>>;
 
 // One arm's rigid-body dynamics: the Robot's own Pinocchio model (deserialised) and scratch.
 struct Dynamics {
+  using JointMimic = pinocchio::JointModelMimicTpl<double, 0, pinocchio::JointCollectionDefaultTpl>;
   pinocchio::Model model;
   pinocchio::Data data;
-  Vec q_neutral, q, th, u;
-  bool vector_space;
+  Vec q_neutral, q, th, u, acc;
+  Eigen::PartialPivLU<Eigen::MatrixXd> lu;
+  bool vector_space, mimic;
 
   explicit Dynamics(const std::string &serialised) {
     model.loadFromString(serialised);
+    repair_mimic(model);
     data = pinocchio::Data(model);
     q_neutral = pinocchio::neutral(model);
     q = q_neutral;
     u = Vec::Zero(model.nv);
+    acc = Vec::Zero(model.nv);
     vector_space = model.nq == model.nv;
+    mimic = !model.mimicking_joints.empty();
   }
 
   // the same model with its own scratch (one per thread of a batch)
   Dynamics(const Dynamics &other)
       : model(other.model), data(other.model), q_neutral(other.q_neutral),
         q(other.q_neutral), th(other.q_neutral.size()), u(Vec::Zero(other.model.nv)),
-        vector_space(other.vector_space) {}
+        acc(Vec::Zero(other.model.nv)), vector_space(other.vector_space),
+        mimic(other.mimic) {}
+
+  // Pinocchio's serialisation of a mimic joint (4.1) drops its extended sizes (nq / nv of
+  // the mimicked joint; they load as -1 and CRBA then reads out of bounds): rebuild each
+  // mimic joint from what was stored (its mimicking model, scaling, offset, indexes), as
+  // the loader's SetJointIndexes would have placed it
+  static void repair_mimic(pinocchio::Model &m) {
+    for (const auto i : m.mimicking_joints) {
+      auto *mj = boost::get<JointMimic>(&m.joints[i].toVariant());
+      if (mj == nullptr || mj->nvExtended() >= 0) continue;
+      JointMimic fixed(mj->jmodel(), mj->scaling(), mj->offset());
+      fixed.setMimicIndexes(mj->jmodel().id(), mj->idx_q(), mj->idx_v(),
+                            mj->jmodel().idx_vExtended());
+      fixed.setIndexes(mj->id(), 0, 0, mj->idx_vExtended());
+      m.joints[i] = fixed;
+    }
+  }
 
   // Pinocchio's q for joint coordinates theta (theta itself when nq == nv)
   const Vec &config(const CRefV &theta) {
@@ -66,9 +94,24 @@ struct Dynamics {
   // (every argument an Eigen::Ref<const VectorXd>: the calls resolve to libpinocchio's
   // own explicit instantiations instead of compiling the algorithms into this module)
 
-  // ABA(q(theta), v, tau)
+  // the forward dynamics: ABA(q(theta), v, tau), or CRBA + RNEA and a solve where the
+  // model has mimic joints (Pinocchio's ABA refuses them; as forward_dynamics_function)
   const Vec &aba(const CRefV &theta, const CRefV &v, const CRefV &tau) {
+    if (mimic) return solve_dynamics(theta, v, tau);
     return pinocchio::aba(model, data, CRefV(config(theta)), v, tau);
+  }
+
+  // M(q) a = tau - h(q, v): CRBA (both triangles), RNEA, an LU with partial pivoting
+  const Vec &solve_dynamics(const CRefV &theta, const CRefV &v, const CRefV &tau) {
+    const CRefV qc(config(theta));
+    pinocchio::crba(model, data, qc);
+    data.M.triangularView<Eigen::StrictlyLower>() =
+        data.M.transpose().triangularView<Eigen::StrictlyLower>();
+    pinocchio::nonLinearEffects(model, data, qc, v);
+    acc = tau - data.nle;
+    lu.compute(data.M);
+    acc = lu.solve(acc);
+    return acc;
   }
 
   // M(q(theta)), both triangles
@@ -82,6 +125,11 @@ struct Dynamics {
   // h(q(theta), v)
   const Vec &bias(const CRefV &theta, const CRefV &v) {
     return pinocchio::nonLinearEffects(model, data, CRefV(config(theta)), v);
+  }
+
+  // g(q(theta)) (what a drive with its own gravity compensation adds)
+  const Vec &gravity(const CRefV &theta) {
+    return pinocchio::computeGeneralizedGravity(model, data, CRefV(config(theta)));
   }
 };
 
@@ -104,6 +152,11 @@ struct Config {
   bool sensors = false, difference = false, noisy_pos = false, noisy_vel = false,
        noisy_acc = false;
   Vec resolution;
+  // the interface (plant.Interface; empty: off): the rate limit x T, the drive's own
+  // gravity, the lateness delta_k [s] and the missed instants (k = 0 .. n, drawn in Python)
+  Vec rate_step, late;
+  Flags missed;
+  bool drive_gravity = false;
 };
 
 // The state of one arm between chunks (views of numpy arrays that Python owns).
@@ -111,15 +164,19 @@ struct State {
   RefV theta, v, x, tau_prev, q_prev;
   Counters counters;  // [next instant k, logged rows, ideal-loop saturations, stopped,
                      //  the first saturated instant]
+  RefV g_prev;        // the drive's g(q_{k-1}) (g(q_0) before the run)
+  RefFlagsM limited;  // (n + 1, nv): where the rate limit changed the torque (or 0 x 0)
 };
 
 // Scratch of one chunk call.
 struct Work {
   Vec f, d, mq, mv, ma, u, y, tau_cmd, tau_app, a, dhat, x_next;
   Vec th2, v2, a1, a2, a3, a4, v1, v3, v4, fs, ds;
+  Vec g, tau_arm, before, tau_in, a_seg, a_sub;  // the interface's
   Work(int n, int nx, int ny) {
     for (Vec *w : {&f, &d, &mq, &mv, &ma, &tau_cmd, &tau_app, &a, &th2, &v2, &a1, &a2, &a3,
-                   &a4, &v1, &v3, &v4, &fs, &ds})
+                   &a4, &v1, &v3, &v4, &fs, &ds, &g, &tau_arm, &before, &tau_in, &a_seg,
+                   &a_sub})
       *w = Vec::Zero(n);
     u = Vec::Zero(6 * n);
     y = Vec::Zero(ny);
@@ -200,10 +257,23 @@ void measure(const Config &c, State &s, bool first, const CRefV &noise, Work &w)
   }
 }
 
-// the accelerometer: a_k^- = ABA(q, v, tau_{k-1} - f + d) plus its noise
+// the drive's own gravity compensation: g(q_k) (held over the period; zeros without);
+// before the run the drive held the arm, g_{-1} = g(q_0) (as Arm.gravity)
+void drive_gravity(const Config &c, Dynamics &dyn, State &s, bool first, Work &w) {
+  if (!c.drive_gravity) return;
+  w.g = dyn.gravity(s.theta);
+  if (first) s.g_prev = w.g;
+}
+
+// the accelerometer: a_k^- = ABA(q, v, tau_{k-1} (+ g(q_{k-1})) - f + d) plus its noise
 void accelerometer(const Config &c, Dynamics &dyn, State &s, const CRefV &noise,
                    Work &w) {
-  w.ma = accel(dyn, s.theta, s.v, s.tau_prev, w.f, w.d);
+  if (c.drive_gravity) {
+    w.tau_in = s.tau_prev + s.g_prev;
+  } else {
+    w.tau_in = s.tau_prev;
+  }
+  w.ma = accel(dyn, s.theta, s.v, w.tau_in, w.f, w.d);
   if (c.sensors && c.noisy_acc) {
     const Eigen::Index n = s.theta.size();
     const Eigen::Index off = n * (int(c.noisy_pos) + int(c.noisy_vel));
@@ -248,6 +318,41 @@ bool saturate(const Config &c, Work &w) {
   return (w.tau_app.array() != w.tau_cmd.array()).any();
 }
 
+// the drive's rules after the effort limit (contract.drive_torque): on a missed cycle the
+// previous applied torque is held; else the rate limit clips tau into tau_{k-1} +- rate T;
+// limited[k] says where the rate limit changed it
+void drive(const Config &c, State &s, int64_t k, Work &w) {
+  const bool rate = c.rate_step.size() > 0;
+  if (!rate && !c.missed.size()) return;
+  const bool missed = c.missed.size() && c.missed[k];
+  for (Eigen::Index i = 0; i < w.tau_app.size(); ++i) {
+    const double prev = s.tau_prev[i];
+    double tau = w.tau_app[i];
+    bool limited = false;
+    if (rate) {  // np.clip(tau, prev - step, prev + step)
+      const double clipped =
+          std::min(std::max(tau, prev - c.rate_step[i]), prev + c.rate_step[i]);
+      limited = clipped != tau;
+      tau = clipped;
+    }
+    if (missed) {
+      tau = prev;
+      limited = false;
+    }
+    w.tau_app[i] = tau;
+    s.limited(k, i) = limited;
+  }
+}
+
+// what the arm feels over the period: tau_applied (+ g(q_k) when the drive adds it)
+void arm_torque(const Config &c, Work &w) {
+  if (c.drive_gravity) {
+    w.tau_arm = w.tau_app + w.g;
+  } else {
+    w.tau_arm = w.tau_app;
+  }
+}
+
 // the law's commit: d_hat (with F tau) and x+ = A x + B u + E tau_applied
 void commit(const Config &c, State &s, Work &w) {
   const Eigen::Index n = s.theta.size();
@@ -281,11 +386,11 @@ void log_row(const Config &c, State &s, double t, const CRefV &ref, const Work &
 }
 
 // ------------------------------------------------------------ 5. the plant over a period
-// one classic RK4 step of (theta' = v, v' = a), torque held; the stage disturbances are
-// rows j0 (t), j0 + 1 (t + h/2) and j0 + 2 (t + h) of the instant's evaluation times
+// one classic RK4 step of h of (theta' = v, v' = a), torque held; the stage disturbances
+// are rows j0 (t), j0 + 1 (t + h/2) and j0 + 2 (t + h) of the instant's evaluation times
 void rk4_step(const Config &c, Dynamics &dyn, State &s, const Vec &a1, const Vec &tau,
-              const CRefM &dist, Eigen::Index j0, Work &w) {
-  const double h = c.h, half = 0.5 * h;
+              double h, const CRefM &dist, Eigen::Index j0, Work &w) {
+  const double half = 0.5 * h;
   w.v1 = s.v;
   w.a1 = a1;
   w.v2 = w.v1 + half * w.a1;
@@ -307,38 +412,66 @@ void rk4_step(const Config &c, Dynamics &dyn, State &s, const Vec &a1, const Vec
   s.v += k * (w.a1 + 2.0 * w.a2 + 2.0 * w.a3 + w.a4);
 }
 
-// hold tau over [t, t + T): substeps Euler or RK4 steps; a is the acceleration at t
-void advance(const Config &c, Dynamics &dyn, State &s, const CRefM &dist,
-             Eigen::Index d0, Work &w) {
+// hold tau over substeps Euler or RK4 steps of h (Arm._integrate); a1 is the acceleration
+// at the start, the disturbance rows d0 .. (per sub-step: 1 Euler, 3 RK4)
+void integrate(const Config &c, Dynamics &dyn, State &s, const Vec &a1, const Vec &tau,
+               double h, const CRefM &dist, Eigen::Index d0, Work &w) {
   const Eigen::Index per = c.rk4 ? 3 : 1;  // evaluation times per sub-step
-  Vec a = w.a;
+  w.a_sub = a1;
   for (int64_t j = 0; j < c.substeps; ++j) {
     const Eigen::Index dj = d0 + j * per;
     if (j > 0) {
       friction(c, s.v, w.fs);
       disturbance(c, dist, dj, w.ds);
-      a = accel(dyn, s.theta, s.v, w.tau_app, w.fs, w.ds);
+      w.a_sub = accel(dyn, s.theta, s.v, tau, w.fs, w.ds);
     }
     if (c.rk4) {
-      rk4_step(c, dyn, s, a, w.tau_app, dist, dj, w);
+      rk4_step(c, dyn, s, w.a_sub, tau, h, dist, dj, w);
     } else {
-      s.v += c.h * a;
-      s.theta += c.h * s.v;
+      s.v += h * w.a_sub;
+      s.theta += h * s.v;
     }
   }
 }
 
+// hold tau_arm over [t, t + T); w.a is the acceleration at t
+void advance(const Config &c, Dynamics &dyn, State &s, const CRefM &dist,
+             Eigen::Index d0, Work &w) {
+  integrate(c, dyn, s, w.a, w.tau_arm, c.h, dist, d0, w);
+}
+
+// jitter (Arm.advance, contract.late_segments): the command of instant k arrives late by
+// delta_k, so the period is two segments of substeps steps each: the previous torque
+// (w.before) over [t, t + delta_k), then tau_arm over [t + delta_k, t + T); the second
+// segment's disturbance rows follow the first's
+void advance_late(const Config &c, Dynamics &dyn, State &s, int64_t k, const CRefM &dist,
+                  Eigen::Index d0, Work &w) {
+  const double late = c.late[k];
+  const double steps = static_cast<double>(c.substeps);
+  const double h1 = late / steps, h2 = (c.T - late) / steps;
+  w.a_seg = accel(dyn, s.theta, s.v, w.before, w.f, w.d);  // f(v_k), d(t_k)
+  integrate(c, dyn, s, w.a_seg, w.before, h1, dist, d0, w);
+  const Eigen::Index second = d0 + (c.rk4 ? 3 : 1) * c.substeps;
+  friction(c, s.v, w.fs);
+  disturbance(c, dist, second, w.ds);
+  w.a_seg = accel(dyn, s.theta, s.v, w.tau_arm, w.fs, w.ds);
+  integrate(c, dyn, s, w.a_seg, w.tau_arm, h2, dist, second, w);
+}
+
 // --------------------------------------------------------------------- one chunk
-// Instants k0 .. k0 + r - 1 (k0 = counters[0]); ref (r, 3nv), dist (r * per * substeps, nv)
-// or empty, noise (r, m). Stops early at divergence (counters[3] = 1) or after instant n
-// (counters[3] = 2). Logs into block (rows, 10 nv), times (rows,), dhat (rows, nv).
+// Instants k0 .. k0 + r - 1 (k0 = counters[0]); ref (r, 3nv), dist (r * per * substeps
+// (x 2 with jitter: two segments), nv) or empty, noise (r, m). Stops early at divergence
+// (counters[3] = 1) or after instant n (counters[3] = 2). Logs into block (rows, 10 nv),
+// times (rows,), dhat (rows, nv); the rate limit's instants into limited (n + 1, nv).
 void run_chunk(Dynamics &dyn, const Config &c, RefV theta, RefV v, RefV x, RefV tau_prev,
                RefV q_prev, Counters counters, const CRefM &ref, const CRefM &dist,
-               const CRefM &noise, RefM block, RefV times, RefM dhat) {
-  State s{theta, v, x, tau_prev, q_prev, counters};
+               const CRefM &noise, RefM block, RefV times, RefM dhat, RefV g_prev,
+               RefFlagsM limited) {
+  State s{theta, v, x, tau_prev, q_prev, counters, g_prev, limited};
   const int n = static_cast<int>(theta.size());
   Work w(n, static_cast<int>(x.size()), static_cast<int>(c.D.rows()));
-  const Eigen::Index per = (c.rk4 ? 3 : 1) * c.substeps;
+  const bool late = c.late.size() > 0;
+  const Eigen::Index per = (c.rk4 ? 3 : 1) * c.substeps * (late ? 2 : 1);
   const Vec no_noise;
   for (Eigen::Index i = 0; i < ref.rows(); ++i) {
     const int64_t k = s.counters[0];
@@ -352,6 +485,7 @@ void run_chunk(Dynamics &dyn, const Config &c, RefV theta, RefV v, RefV x, RefV 
     measure(c, s, k == 0, noise_i, w);  // 2.
     friction(c, s.v, w.f);
     disturbance(c, dist, i * per, w.d);
+    drive_gravity(c, dyn, s, k == 0, w);
     if (c.acceleration == 1) accelerometer(c, dyn, s, noise_i, w);
     control(c, s, ref_i, w);  // 3.
     if (c.acceleration == 2) ideal_loop(c, dyn, s, w);
@@ -359,8 +493,10 @@ void run_chunk(Dynamics &dyn, const Config &c, RefV theta, RefV v, RefV x, RefV 
       if (s.counters[2] == 0) s.counters[4] = k;
       s.counters[2] += 1;
     }
+    drive(c, s, k, w);
     commit(c, s, w);
-    w.a = accel(dyn, s.theta, s.v, w.tau_app, w.f, w.d);
+    arm_torque(c, w);
+    w.a = accel(dyn, s.theta, s.v, w.tau_arm, w.f, w.d);
     if (k % c.log_every == 0) {
       log_row(c, s, t, ref_i, w, s.counters[1], block, times, dhat);
       s.counters[1] += 1;
@@ -370,8 +506,20 @@ void run_chunk(Dynamics &dyn, const Config &c, RefV theta, RefV v, RefV x, RefV 
       s.counters[3] = 2;
       return;
     }
+    if (late) {  // held until the late command arrives: tau_{k-1} (+ g(q_k))
+      if (c.drive_gravity) {
+        w.before = s.tau_prev + w.g;
+      } else {
+        w.before = s.tau_prev;
+      }
+    }
     s.tau_prev = w.tau_app;  // 5.
-    advance(c, dyn, s, dist, i * per, w);
+    if (c.drive_gravity) s.g_prev = w.g;
+    if (late) {
+      advance_late(c, dyn, s, k, dist, i * per, w);
+    } else {
+      advance(c, dyn, s, dist, i * per, w);
+    }
   }
 }
 
@@ -386,7 +534,8 @@ NB_MODULE(_ext, m) {
       .def_prop_ro("nv", [](const Dynamics &d) { return d.model.nv; })
       .def("aba", &Dynamics::aba, nb::arg("theta"), nb::arg("v"), nb::arg("tau"))
       .def("mass", &Dynamics::mass, nb::arg("theta"))
-      .def("bias", &Dynamics::bias, nb::arg("theta"), nb::arg("v"));
+      .def("bias", &Dynamics::bias, nb::arg("theta"), nb::arg("v"))
+      .def("gravity", &Dynamics::gravity, nb::arg("theta"));
   nb::class_<Config>(m, "Config")
       .def(nb::init<>())
       .def_rw("T", &Config::T).def_rw("h", &Config::h)
@@ -404,11 +553,14 @@ NB_MODULE(_ext, m) {
       .def_rw("tau_limit", &Config::tau_limit).def_rw("sensors", &Config::sensors)
       .def_rw("difference", &Config::difference).def_rw("noisy_pos", &Config::noisy_pos)
       .def_rw("noisy_vel", &Config::noisy_vel).def_rw("noisy_acc", &Config::noisy_acc)
-      .def_rw("resolution", &Config::resolution);
+      .def_rw("resolution", &Config::resolution).def_rw("rate_step", &Config::rate_step)
+      .def_rw("late", &Config::late).def_rw("missed", &Config::missed)
+      .def_rw("drive_gravity", &Config::drive_gravity);
   m.def("run_chunk", &run_chunk, nb::arg("dynamics"), nb::arg("config"), nb::arg("theta"),
         nb::arg("v"), nb::arg("x"), nb::arg("tau_prev"), nb::arg("q_prev"),
         nb::arg("counters"), nb::arg("ref"), nb::arg("dist"), nb::arg("noise"),
-        nb::arg("block"), nb::arg("times"), nb::arg("dhat"),
+        nb::arg("block"), nb::arg("times"), nb::arg("dhat"), nb::arg("g_prev"),
+        nb::arg("limited"),
         nb::call_guard<nb::gil_scoped_release>(),
         "Run up to ref.shape[0] instants of one arm in place (see kernel.cpp).");
 }

@@ -5,9 +5,16 @@ The contract of :mod:`tddob.loop.contract` for a controller with a one-arm
 step of the contract) on the Robot's own Pinocchio model, passed serialised (every change
 the toolkit made to it comes along). Python evaluates per chunk of ``CHUNK`` instants what
 is not the loop's own: the reference, the disturbance at every evaluation time of the
-chunk (each instant, each sub-step, each RK4 stage) and the sensor noise, drawn from the
-run's Generator exactly as :class:`~tddob.plant.SensorState` draws it (the same numbers
-for the same seed); the kernel releases the GIL while it runs a chunk.
+chunk (each instant, each sub-step, each RK4 stage, each of a late period's two segments)
+and the sensor noise, drawn from the run's Generator exactly as
+:class:`~tddob.plant.SensorState` draws it (the same numbers for the same seed); the
+kernel releases the GIL while it runs a chunk. The plant's interface
+(:class:`~tddob.plant.Interface`) comes from the run's :class:`~tddob.loop.contract.Arm`:
+its schedule (lateness, missed instants, drawn before the run by
+:func:`~tddob.loop.contract.interface_schedule`) is passed once, and the kernel writes the
+rate limit's instants into ``Arm.limited``, so ``metadata["interface"]`` is the Python
+loops' report. A model with mimic joints is stepped by CRBA and a solve (as
+:func:`~tddob.model.robot.forward_dynamics_function`).
 
 Where the kernel cannot run (not built, built against another libpinocchio, or a plant
 effect it does not model) :func:`unsupported` says why: ``loop="kernel"`` refuses with that
@@ -26,7 +33,14 @@ from typing import Any
 import numpy as np
 
 from tddob.loop.config import LoopConfig
-from tddob.loop.contract import Arm, Log, divergence, progress_bar, warn_ideal_saturation
+from tddob.loop.contract import (
+    Arm,
+    Log,
+    divergence,
+    late_segments,
+    progress_bar,
+    warn_ideal_saturation,
+)
 from tddob.loop.fused import law_of
 
 __all__ = ["run_kernel", "unsupported", "dynamics", "CHUNK", "run_batch", "batch_unsupported"]
@@ -60,12 +74,6 @@ def unsupported(plant: Any, law: Any) -> str:
             _SAID.append(why)  # run.py says it once at install; `tddob --version` tells)
             log.info("tddob: %s; running the Python loops", why)
         return why
-    if len(plant.robot.model.mimicking_joints):  # Pinocchio's ABA refuses them
-        return "the kernel's ABA does not take mimic joints"
-    iface = getattr(plant, "interface", None)
-    if iface is not None and iface.active:  # the drive's rules (plant.Interface)
-        return ("the kernel does not model the plant's interface (torque-rate limit, "
-                "drive gravity, jitter, missed cycles)")
     extra = sorted(k for k in vars(plant) if k not in _KNOWN_PLANT)
     if extra:
         return f"the kernel does not model the plant's {', '.join(extra)}"
@@ -124,19 +132,42 @@ def _config(ext: Any, arm: Arm, law: Any, cfg: LoopConfig, G: Any, sensors: Any)
         c.noisy_pos, c.noisy_vel, c.noisy_acc = (sensors.noisy_pos, sensors.noisy_vel,
                                                  sensors.noisy_acc)
         c.resolution = empty if sensors.res is None else sensors.res
+    _interface(c, arm)
     assert c.D.shape[1] == 6 * n
     return c
 
 
-def _eval_times(ts: np.ndarray, cfg: LoopConfig) -> np.ndarray:
-    """Every time the disturbance is evaluated at in the instants ts, in the kernel's
-    order: per instant, per sub-step j: t_j (Euler) or t_j, t_j + h/2, t_j + h (RK4),
-    with t_j = t + j h as :meth:`Arm.advance` computes it."""
-    h = cfg.h
-    tj = ts[:, None] + np.arange(cfg.substeps) * h
+def _interface(c: Any, arm: Arm) -> None:
+    """The drive's rules of the run (the Arm's: rate limit x T, gravity, the schedule)."""
+    empty = np.zeros(0)
+    c.rate_step = empty if arm.rate_step is None else np.asarray(arm.rate_step, dtype=float)
+    c.drive_gravity = bool(arm.grav)
+    c.late = empty if arm.late is None else arm.late
+    c.missed = (np.zeros(0, dtype=np.uint8) if arm.missed is None
+                else arm.missed.astype(np.uint8))
+
+
+def _segment_times(t0: np.ndarray, h: Any, cfg: LoopConfig) -> np.ndarray:
+    """(r, substeps x (1 or 3)): per sub-step j, t_j (Euler) or t_j, t_j + h/2, t_j + h
+    (RK4) with t_j = t0 + j h, as :meth:`Arm._integrate` computes them; h a step or (r, 1)."""
+    tj = t0[:, None] + np.arange(cfg.substeps) * h
     if cfg.integrator != "rk4":
-        return tj.ravel()
-    return np.stack((tj, tj + 0.5 * h, tj + h), axis=-1).ravel()
+        return tj
+    return np.stack((tj, tj + 0.5 * h, tj + h), axis=-1).reshape(t0.size, -1)
+
+
+def _eval_times(ts: np.ndarray, cfg: LoopConfig, late: np.ndarray | None = None
+                ) -> np.ndarray:
+    """Every time the disturbance is evaluated at in the instants ts, in the kernel's
+    order: per instant, the period's sub-steps (:func:`_segment_times`); with jitter
+    (``late``: delta_k of these instants) its two segments, [t, t + delta) in steps of
+    delta / substeps, then [t + delta, t + T) in steps of (T - delta) / substeps
+    (:func:`~tddob.loop.contract.late_segments`)."""
+    if late is None:
+        return _segment_times(ts, cfg.h, cfg).ravel()
+    h1, h2 = late_segments(cfg.T, cfg.substeps, late)
+    return np.concatenate((_segment_times(ts, h1[:, None], cfg),
+                           _segment_times(ts + late, h2[:, None], cfg)), axis=1).ravel()
 
 
 def run_kernel(arm: Arm, plant: Any, controller: Any, law: Any, reference: Any,
@@ -155,7 +186,10 @@ def run_kernel(arm: Arm, plant: Any, controller: Any, law: Any, reference: Any,
     dyn = dynamics(plant.robot, cached=True) if dyn is None else dyn
     theta, v = theta0.astype(float).copy(), v_init.astype(float).copy()
     x = np.ascontiguousarray(law.initial_state(theta0, v_init), dtype=float)
-    tau_prev, q_prev = np.zeros(n), np.zeros(n)
+    tau_prev, q_prev, g_prev = np.zeros(n), np.zeros(n), np.zeros(n)
+    # the rate limit's instants, written by the kernel into the Arm's (its report's) array
+    limited = (np.zeros((0, 0), dtype=np.uint8) if arm.limited is None
+               else arm.limited.view(np.uint8))
     counters = np.zeros(5, dtype=np.int64)
     logbook = Log(cfg.n_rows, n, d_hat=law.has_estimate)
     logbook.seen[()] = law.has_estimate
@@ -173,7 +207,7 @@ def run_kernel(arm: Arm, plant: Any, controller: Any, law: Any, reference: Any,
         ref = np.concatenate((qd, vd, ad), axis=1)
         dist = no_dist
         if arm.dist is not None:
-            times = _eval_times(ts, cfg)
+            times = _eval_times(ts, cfg, None if arm.late is None else arm.late[k0:k0 + r])
             dist = np.empty((times.size, n))
             for i, t in enumerate(times.tolist()):
                 arm.dist(t, dist[i])
@@ -181,7 +215,7 @@ def run_kernel(arm: Arm, plant: Any, controller: Any, law: Any, reference: Any,
             rng.standard_normal(out=noise)
             noise *= std
         ext.run_chunk(dyn, c, theta, v, x, tau_prev, q_prev, counters, ref, dist,
-                      noise[:r], block, logbook.t, dhat)
+                      noise[:r], block, logbook.t, dhat, g_prev, limited)
         if bar is not None:
             bar.update(int(counters[0]) - k0)
     if bar is not None:
