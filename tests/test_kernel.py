@@ -125,9 +125,8 @@ def test_kernel_model_is_the_robots_own(name: str) -> None:
     serialised model equal Python's to 1e-14."""
     import pinocchio as pin
 
-    from tddob.model.robot import forward_dynamics_function
-
     from tddob.model.load import load_robot
+    from tddob.model.robot import forward_dynamics_function
     from test_load import PANDA, _erd
 
     robot = (_mimic() if name == "mimic" else load_robot(_erd(PANDA)) if name.endswith(

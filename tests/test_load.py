@@ -90,9 +90,8 @@ def test_panda_by_path_loads_with_its_mimic_fingers_and_their_dynamics_are_the_p
 
 @pytest.mark.slow
 def test_an_arm_with_mimic_joints_runs_on_every_loop_strategy():
-    from tddob.scenario import Scenario
-
     from tddob import _kernel
+    from tddob.scenario import Scenario
 
     finals = []
     loops = ("reference", "fused") + (("kernel",) if _kernel.load()[0] is not None else ())
