@@ -301,10 +301,19 @@ MIMIC_PLANTS = {
         sensors=Sensors(position_noise=1e-5, velocity_noise=1e-4, acceleration_noise=0.01,
                         counts_per_rev=2**18),
         disturbance=StepDisturbance([0.2], 0.05), tau_limit=[8.0]),
-    "the whole interface": dict(
-        friction=Friction(Fc=0.1, Fv=0.05, smooth_velocity=0.5),
-        interface=Interface(tau_rate_limit=300.0, drive_gravity=True, jitter=5e-4,
-                            missed_cycles=0.03)),
+    # the interface settings of test_interface, on one joint (a rate limit
+    # of 60 N m/s acts on all but plain PD here)
+    **{f"interface: {key}": dict(friction=Friction(Fc=0.1, Fv=0.05, smooth_velocity=0.5),
+                                 **kw) for key, kw in {
+        "rate": dict(interface=Interface(tau_rate_limit=60.0)),
+        "gravity+rate+limits+accelerometer": dict(
+            interface=Interface(tau_rate_limit=60.0, drive_gravity=True), tau_limit=[8.0],
+            sensors=Sensors(acceleration_noise=0.01)),
+        "jitter+missed": dict(interface=Interface(jitter=4e-4, missed_cycles=0.05)),
+        "all, jitter beyond T": dict(
+            interface=Interface(tau_rate_limit=60.0, drive_gravity=True, jitter=1.2e-3,
+                                missed_cycles=0.02), tau_limit=[8.0]),
+    }.items()},
 }
 
 
