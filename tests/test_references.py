@@ -138,6 +138,30 @@ def test_check_limits(two_link):
         Step([0.0]).check(two_link)
 
 
+def test_a_repeated_check_says_the_same_and_sees_the_limits_change():
+    """Reference.check remembers its answer per (reference content, limits): asked again it
+    raises and warns as the first time; equal references share it; a model whose limits
+    were edited in place, or another reference, is checked anew."""
+    from tddob.model.robot import Robot
+
+    robot = Robot.from_name("two_link")  # our own: its model is edited below
+    bad = Step([4.0, 0.0])
+    for _ in range(2):
+        with pytest.raises(ReferenceLimitError, match="joint1"):
+            bad.check(robot)
+        with pytest.warns(ReferenceLimitWarning, match="upper limit"):
+            bad.check(robot, on_violation="warn")
+    assert Step([4.0, 0.0]).check(robot, on_violation="ignore") == \
+        bad.check(robot, on_violation="ignore")
+    bad.check(robot, on_violation="ignore").append("a caller's own list")
+    assert len(bad.check(robot, on_violation="ignore")) == 1
+    hi = robot.model.upperPositionLimit.copy()
+    hi[0] = 5.0
+    robot.model.upperPositionLimit = hi
+    assert bad.check(robot) == []
+    assert len(Step([4.0, 6.0]).check(robot, on_violation="ignore")) == 1
+
+
 def test_one_argument_order_q_start_q_goal_and_the_old_spellings_warn():
     """Step, Quintic and Trapezoidal take (q_start, q_goal, ...), like a Scenario; Step(q)
     holds q. The old Step(q_final, t0, q_initial) and the q_final= / q_initial= / q0= /

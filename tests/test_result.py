@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 
 import numpy as np
 import pytest
@@ -166,3 +167,64 @@ def test_a_diverged_runs_plot_title_is_its_headline_not_the_whole_message():
     assert not r.success and r.diverged_at is not None and len(r.message) > 200
     title = r.plot()._suptitle.get_text()
     assert title.endswith(f"[DIVERGED at t = {r.diverged_at:.4g} s]") and len(title) < 90, title
+
+
+# ----------------------------------------------- the metadata's JSON image, without the text
+def _same_image(a, b, path="") -> None:
+    """Equal with the same types everywhere (NaN equal to NaN)."""
+    assert type(a) is type(b), (path, type(a), type(b))
+    if isinstance(a, dict):
+        assert list(a) == list(b), path
+        for k in a:
+            _same_image(a[k], b[k], f"{path}.{k}")
+    elif isinstance(a, list):
+        assert len(a) == len(b), path
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
+            _same_image(x, y, f"{path}[{i}]")
+    elif isinstance(a, float) and math.isnan(a):
+        assert math.isnan(b), path
+    else:
+        assert a == b, path
+
+
+def _leaves():
+    from hypothesis import strategies as st
+
+    return st.one_of(
+        st.none(), st.booleans(), st.integers(-2**70, 2**70), st.floats(allow_nan=True),
+        st.text(max_size=5), st.floats(allow_nan=True).map(np.float64),
+        st.integers(-2**62, 2**62).map(np.int64), st.booleans().map(np.bool_),
+        st.text(max_size=3).map(np.str_), st.integers(0, 3).map(lambda k: IntKind(k)),
+        st.lists(st.floats(-1e3, 1e3), max_size=4).map(np.array))
+
+
+class IntKind(int):
+    pass
+
+
+def test_json_image_is_what_the_json_round_trip_gives():
+    """tddob.result.json_image against json.loads(json.dumps(x, default=...)), the form a
+    Result's metadata had: the same values and types on nested dicts (str, int, float, bool
+    and None keys, colliding ones too), lists, tuples, numpy scalars and arrays, NaN."""
+    from hypothesis import given, settings
+    from hypothesis import strategies as st
+
+    from tddob.result import _np_default, json_image
+
+    keys = st.one_of(st.text(max_size=3), st.integers(-3, 3), st.floats(allow_nan=True),
+                     st.booleans(), st.none(), st.integers(0, 3).map(IntKind))
+    tree = st.recursive(_leaves(), lambda kids: st.one_of(
+        st.lists(kids, max_size=4), st.lists(kids, max_size=3).map(tuple),
+        st.dictionaries(keys, kids, max_size=4)), max_leaves=30)
+
+    @settings(max_examples=400, deadline=None)
+    @given(tree)
+    def check(x):
+        _same_image(json_image(x), json.loads(json.dumps(x, default=_np_default)))
+
+    check()
+    for bad in ({(1, 2): 0}, {np.int64(1): 0}, {"a": [object()]}, 1j):
+        with pytest.raises(TypeError):
+            json.dumps(bad, default=_np_default)
+        with pytest.raises(TypeError):
+            json_image(bad)

@@ -132,6 +132,26 @@ def test_velocity_violations_name_the_joints_the_peak_and_the_first_instant():
     assert not velocity_violations(tt, v, np.array([np.inf, np.inf]), ["a", "b"])["exceeded"]
 
 
+def test_the_robot_facts_a_result_reads_follow_the_model():
+    """tddob.loop.outcome.robot_facts is computed once per Robot and again when its model's
+    limits change; its arrays are read only (shared by every Result of the Robot)."""
+    from tddob.loop.outcome import robot_facts
+    from tddob.model.robot import Robot
+
+    robot = Robot.from_name("two_link")
+    f = robot_facts(robot)
+    assert robot_facts(robot) is f and f["joint_names"] == robot.joint_names
+    assert np.array_equal(f["velocity_limits"], robot.velocity_limits)
+    with pytest.raises(ValueError):
+        f["velocity_limits"][0] = 0.0
+    v = robot.model.velocityLimit.copy()
+    v[0] = 2.5
+    robot.model.velocityLimit = v
+    g = robot_facts(robot)
+    assert g is not f and g["velocity_limits"][0] == 2.5
+    assert np.array_equal(g["position_limits"][1], robot.position_limits[1])
+
+
 def test_a_run_over_the_urdf_velocity_limit_says_so():
     """two_link's URDF allows 10 rad/s; a stiff PD across 1.5 rad passes it."""
     robot = tddob.Robot.from_name("two_link")

@@ -72,6 +72,24 @@ def _vec(name: str, value: Any, nv: int | None = None) -> np.ndarray:
     return arr
 
 
+#: Reference.check's messages, per (reference content, robot limits, horizon, grid): a
+#: sweep, a batch's arms or a repeated run check the same move again (about 0.4 ms each)
+_CHECKED: dict[Any, tuple[str, ...]] = {}
+_CHECKED_MAX = 64
+
+
+def _check_key(ref: Reference, robot: Robot, horizon: float, n: int) -> Any:
+    """The cache key of a check, or None for a reference class not defined here (whose
+    to_dict need not say everything it is). Built-in references are frozen and say all
+    of their parameters in to_dict; the limits are the model's own arrays."""
+    if type(ref).__module__ != __name__:
+        return None
+    m = robot.model
+    return (type(ref), repr(ref.to_dict()), robot.name, m.nq, tuple(robot.joint_names),
+            m.lowerPositionLimit.tobytes(), m.upperPositionLimit.tobytes(),
+            m.velocityLimit.tobytes(), float(horizon), n)
+
+
 def _set(obj: Any, name: str, value: Any) -> None:
     object.__setattr__(obj, name, value)
 
@@ -138,6 +156,25 @@ class Reference:
                              f"got a reference with nv = {self.nv}")
         horizon = t_end if t_end is not None else self._check_horizon()
         horizon = val.nonnegative_scalar("t_end", horizon)
+        key = _check_key(self, robot, horizon, n)
+        found = _CHECKED.get(key) if key is not None else None
+        if found is None:
+            found = tuple(self._violations(robot, horizon, n))
+            if key is not None:
+                if len(_CHECKED) >= _CHECKED_MAX:
+                    _CHECKED.pop(next(iter(_CHECKED)))
+                _CHECKED[key] = found
+        problems = list(found)
+        if problems and on_violation == "error":
+            more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
+            raise ReferenceLimitError(problems[0] + more)
+        if problems and on_violation == "warn":
+            for p in problems:
+                warnings.warn(p, ReferenceLimitWarning, stacklevel=2)
+        return problems
+
+    def _violations(self, robot: Robot, horizon: float, n: int) -> list[str]:
+        """:meth:`check`'s messages over [0, horizon] on n grid points and the key instants."""
         t = np.union1d(np.linspace(0.0, horizon, n),
                        [x for x in self._key_times() if 0.0 <= x <= horizon])
         q, v, _ = self._evaluate(t)
@@ -158,12 +195,6 @@ class Reference:
                     sym = "|q̇_d|" if "velocity" in what else "q_d"
                     problems.append(f"reference: joint {names[j]!r} {sym} = {val_[i]:.6g} at "
                                     f"t = {t[i]:.6g} s is {what} {lim:.6g}")
-        if problems and on_violation == "error":
-            more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
-            raise ReferenceLimitError(problems[0] + more)
-        if problems and on_violation == "warn":
-            for p in problems:
-                warnings.warn(p, ReferenceLimitWarning, stacklevel=2)
         return problems
 
     def _check_horizon(self) -> float:

@@ -26,7 +26,7 @@ from tddob.io import json_ready, write_bytes, write_json
 if TYPE_CHECKING:
     from tddob.judgment.verdict import Verdict
 
-__all__ = ["Result", "package_versions", "ARRAY_FIELDS"]
+__all__ = ["Result", "package_versions", "ARRAY_FIELDS", "json_image"]
 
 #: the per-sample arrays of a Result, in order (d_hat may be None)
 ARRAY_FIELDS = ("t", "q", "theta", "v", "a", "tau_cmd", "tau_applied", "q_ref", "v_ref",
@@ -160,7 +160,7 @@ class Result:
     def __post_init__(self) -> None:
         # metadata is kept as its JSON image (tuples -> lists, numpy scalars -> numbers),
         # so that a saved and loaded Result equals the one in memory
-        self.metadata = json.loads(json.dumps(self.metadata, default=_np_default))
+        self.metadata = json_image(self.metadata)
         self.t = np.asarray(self.t, dtype=float)
         if self.t.ndim != 1:
             raise ShapeError(f"t: expected shape (N,), got {self.t.shape}")
@@ -522,5 +522,41 @@ def _np_default(obj: Any) -> Any:
     if isinstance(obj, np.ndarray):
         return obj.tolist()
     raise TypeError(f"metadata: {type(obj).__name__} is not JSON-serialisable")
+
+
+def json_image(obj: Any) -> Any:
+    """What ``json.loads(json.dumps(obj, default=...))`` gives (numpy scalars and arrays as
+    Python numbers and lists), built without the text: dicts with str keys (int, float,
+    bool and None keys as JSON writes them), tuples as lists, str / int / float
+    subclasses as the base types, NaN and inf kept; a TypeError for anything else. A
+    Result's metadata is kept as this image (the round trip through text cost about
+    0.3 ms per run, mostly writing and parsing floats)."""
+    tp = type(obj)
+    if tp is float or tp is str or tp is int or obj is None or tp is bool:
+        return obj
+    if isinstance(obj, dict):
+        return {k if type(k) is str else _json_key(k): json_image(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [v if type(v) is float else json_image(v) for v in obj]
+    if isinstance(obj, str):
+        return str.__str__(obj)
+    if isinstance(obj, int):  # bool's subclasses cannot exist; an int subclass is its int
+        return int.__int__(obj)
+    if isinstance(obj, float):
+        return float.__float__(obj)
+    return json_image(_np_default(obj))
+
+
+def _json_key(key: Any) -> str:
+    """A dict key as JSON writes it (json.encoder's rules), or the TypeError it raises."""
+    if isinstance(key, str):
+        return str.__str__(key)
+    if isinstance(key, float):
+        return json.dumps(float.__float__(key))
+    if key is True or key is False or key is None:
+        return json.dumps(key)
+    if isinstance(key, int):
+        return int.__repr__(key)
+    raise TypeError(f"keys must be str, int, float, bool or None, not {type(key).__name__}")
 
 

@@ -58,7 +58,7 @@ Everything here is pure (arrays and dicts in, a frozen :class:`Verdict` out) exc
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field, fields, replace
+from dataclasses import dataclass, field, fields, replace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -178,10 +178,12 @@ class Verdict:
         return self.kind in STABLE_KINDS or linear_chatter
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-ready (NaN and inf as None, so that a saved Result equals the loaded one)."""
+        """JSON-ready (NaN and inf as None, so that a saved Result equals the loaded one).
+        json_ready builds every container anew, so the fields are read as they are (no
+        dataclasses.asdict: its deep copy was most of this method's cost)."""
         from tddob.io import json_ready
 
-        return dict(json_ready(asdict(self)))
+        return dict(json_ready({f.name: getattr(self, f.name) for f in fields(self)}))
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> Verdict:

@@ -60,8 +60,7 @@ import numpy as np
 import pinocchio as pin
 
 from tddob.loop.config import LoopConfig
-from tddob.loop.outcome import assess, joint_units, misbehaves, velocity_violations
-from tddob.model.load import robot_source
+from tddob.loop.outcome import assess, misbehaves, robot_facts, velocity_violations
 from tddob.model.robot import forward_dynamics_function
 from tddob.result import Result, package_versions
 
@@ -423,10 +422,11 @@ def finish(arrays: dict[str, np.ndarray], rows: int, robot: Any, plant: Any,
         model, q_neutral = robot.model, pin.neutral(robot.model)
         arrays["q"] = np.array([pin.integrate(model, q_neutral, th) for th in theta]
                                ).reshape(rows, robot.nq)
+    facts = robot_facts(robot)
     metadata = {
-        "robot": robot.name, "robot_source": robot_source(robot), "variant": robot.variant,
-        "joint_names": robot.joint_names,
-        "joint_units": joint_units(robot),
+        "robot": robot.name, "robot_source": facts["robot_source"], "variant": robot.variant,
+        "joint_names": facts["joint_names"],
+        "joint_units": facts["joint_units"],
         "nq": robot.nq, "nv": robot.nv,
         "controller": controller if isinstance(controller, dict) else spec_dict(controller),
         "acceleration": acc_mode,

@@ -5,6 +5,7 @@ without the loop)."""
 
 from __future__ import annotations
 
+import weakref
 from typing import Any
 
 import numpy as np
@@ -12,7 +13,7 @@ import numpy as np
 from tddob.references import new_sample
 
 __all__ = ["assess", "velocity_violations", "position_violations", "joint_units",
-           "misbehaves"]
+           "misbehaves", "robot_facts"]
 
 #: the verdict kinds a completed run's message names in capitals, and that make it
 #: unsuccessful (the loop is not holding; see tddob.judgment.verdict)
@@ -39,11 +40,13 @@ def assess(arrays: dict[str, np.ndarray], robot: Any, plant: Any, reference: Any
         message = f"{message or 'completed'}; UNDETERMINED: {verdict['text']}"
     elif diverged_at is not None and verdict.get("cause") == "integrator":
         message = f"{message}; {verdict['trust']}"
+    facts = robot_facts(robot)
+    names = facts["joint_names"]
     metadata["velocity_limit"] = velocity_violations(arrays["t"], arrays["v"],
-                                                     robot.velocity_limits, robot.joint_names)
-    lo, hi = robot.position_limits
+                                                     facts["velocity_limits"], names)
+    lo, hi = facts["position_limits"]
     metadata["position_limit"] = position_violations(arrays["t"], arrays["theta"], lo, hi,
-                                                     robot.joint_names)
+                                                     names)
     for key in ("velocity_limit", "position_limit"):
         if diverged_at is None and metadata[key]["exceeded"]:
             message = f"{message or 'completed'}; {metadata[key]['text']}"
@@ -62,6 +65,20 @@ def misbehaves(metadata: dict[str, Any]) -> bool:
             or bool((metadata.get("position_limit") or {}).get("exceeded")))
 
 
+_FIRST = np.zeros(1, dtype=np.intp)
+
+
+def _column_max(x: np.ndarray) -> np.ndarray:
+    """x.max(axis=0) of x (N, nv), N >= 1 (reduceat walks the rows about 4x faster than a
+    reduction over the first axis of a narrow array; a max is exact either way)."""
+    return np.maximum.reduceat(x, _FIRST, axis=0)[0]
+
+
+def _column_min(x: np.ndarray) -> np.ndarray:
+    """x.min(axis=0) of x (N, nv), N >= 1 (as :func:`_column_max`)."""
+    return np.minimum.reduceat(x, _FIRST, axis=0)[0]
+
+
 def position_violations(t: np.ndarray, theta: np.ndarray, lower: np.ndarray,
                         upper: np.ndarray, names: list[str]) -> dict[str, Any]:
     """Where the logged joint coordinates theta (N, nv) leave the URDF's range [lower,
@@ -73,6 +90,8 @@ def position_violations(t: np.ndarray, theta: np.ndarray, lower: np.ndarray,
            "text": ""}
     if theta.shape[0] == 0 or not (np.isfinite(lo).any() or np.isfinite(hi).any()):
         return out
+    if np.all(_column_min(theta) >= lo) and np.all(_column_max(theta) <= hi):
+        return out  # inside the range on every row (a NaN takes the search below)
     with np.errstate(invalid="ignore"):
         below, above = theta < lo, theta > hi
     bad = below | above
@@ -105,11 +124,16 @@ def velocity_violations(t: np.ndarray, v: np.ndarray, limits: np.ndarray,
     if v.shape[0] == 0 or not finite.any():
         return {"exceeded": False, "joints": [], "samples": 0, "first_t": None,
                 "max_ratio": None, "text": ""}
+    # max |v| / limit per joint is max over rows of |v| / limit (a division by a positive
+    # limit keeps the order): the per-row search below only runs when a joint exceeds it
+    peak = float((_column_max(np.abs(v))[finite] / lim[finite]).max())
+    if not peak > 1.0 and not np.isnan(peak):
+        return {"exceeded": False, "joints": [], "samples": 0, "first_t": None,
+                "max_ratio": peak, "text": ""}
     ratio = np.abs(v[:, finite]) / lim[finite]
     over = ratio > 1.0
     rows = np.flatnonzero(over.any(axis=1))
     joints = [n for n, o in zip(np.asarray(names)[finite], over.any(axis=0), strict=True) if o]
-    peak = float(ratio.max())
     if not rows.size:
         return {"exceeded": False, "joints": [], "samples": 0, "first_t": None,
                 "max_ratio": peak, "text": ""}
@@ -137,6 +161,35 @@ def _verdict(arrays: dict[str, np.ndarray], robot: Any, plant: Any, reference: A
                     tau=arrays["tau_applied"], tau_cmd=arrays["tau_cmd"],
                     integrator=metadata.get("integrator"), substeps=metadata.get("substeps"))
     return {**v.to_dict(), "text": v.text()}
+
+
+#: per Robot: (its model, its source, the rest of the key, the facts); see robot_facts
+_FACTS: weakref.WeakKeyDictionary[Any, tuple[Any, Any, Any, dict[str, Any]]] = \
+    weakref.WeakKeyDictionary()
+
+
+def robot_facts(robot: Any) -> dict[str, Any]:
+    """What a Result reads of its Robot, computed once per Robot (about 0.3 ms, through
+    Pinocchio's joint list): ``robot_source`` (:func:`tddob.model.load.robot_source`),
+    ``joint_names``, ``joint_units``, ``position_limits`` (lower, upper), ``velocity_limits``.
+    Computed again when the Robot holds another model or source object, or its name,
+    variant, package dirs, locked joints or the model's limits changed. Shared: read only."""
+    from tddob.model.load import robot_source
+
+    m = robot.model
+    rest = (robot.name, robot.variant, robot.package_dirs, robot.locked_joints,
+            repr(robot.lock_positions), m.lowerPositionLimit.tobytes(),
+            m.upperPositionLimit.tobytes(), m.velocityLimit.tobytes())
+    hit = _FACTS.get(robot)
+    if hit is not None and hit[0] is m and hit[1] is robot.source and hit[2] == rest:
+        return hit[3]
+    facts = {"robot_source": robot_source(robot), "joint_names": robot.joint_names,
+             "joint_units": _joint_units(robot), "position_limits": robot.position_limits,
+             "velocity_limits": robot.velocity_limits}
+    for arr in (*facts["position_limits"], facts["velocity_limits"]):
+        arr.flags.writeable = False
+    _FACTS[robot] = (m, robot.source, rest, facts)
+    return facts
 
 
 def _joint_units(robot: Any) -> list[str]:
