@@ -13,6 +13,7 @@ instability is the integrator's, not the controller's).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import fields
 from typing import TYPE_CHECKING, Any
 
@@ -21,7 +22,7 @@ import numpy as np
 if TYPE_CHECKING:
     from tddob.model.robot import Robot
 
-__all__ = ["linear_loop", "predict", "left_out"]
+__all__ = ["linear_loop", "predict", "left_out", "remembered"]
 
 
 def linear_loop(robot: Robot, controller: dict[str, Any], plant: dict[str, Any], q: Any,
@@ -68,36 +69,46 @@ def left_out(plant: dict[str, Any]) -> list[str]:
          bool(iface.get("jitter") or iface.get("missed_cycles")))) if on]
 
 
-#: the last predictions: (model id, spec, plant, q, the law's fingerprint or the controller's
-#: id, step) -> (model, controller, answer)
+#: the last answers: (what, model id, spec, plant, q, the law's fingerprint or the
+#: controller's id, extra) -> (model, controller, answer)
 _PREDICTIONS: dict[Any, Any] = {}
 _PREDICTIONS_MAX = 64
+
+
+def remembered(what: str, robot: Robot, controller: dict[str, Any], plant: dict[str, Any],
+               q: Any, controller_object: Any, extra: Any,
+               compute: Callable[[], Any]) -> Any:
+    """``compute()``, remembered for the same model object, spec, plant, q, law content
+    (or controller object, for a controller without a LinearLaw) and ``extra``; each call
+    gets its own copy. ``what`` names the answer (a prediction, a noise floor)."""
+    import copy
+
+    law = getattr(controller_object, "law", None)
+    fingerprint = getattr(law, "fingerprint", None)
+    key = (what, id(robot.model), repr(controller), repr(plant),
+           np.asarray(q, dtype=float).tobytes(),
+           fingerprint() if callable(fingerprint) else id(controller_object), extra)
+    hit = _PREDICTIONS.get(key)
+    if hit is not None and hit[0] is robot.model and (callable(fingerprint)
+                                                      or hit[1] is controller_object):
+        return copy.deepcopy(hit[2])
+    answer = compute()
+    if len(_PREDICTIONS) >= _PREDICTIONS_MAX:
+        _PREDICTIONS.pop(next(iter(_PREDICTIONS)))
+    _PREDICTIONS[key] = (robot.model, controller_object, copy.deepcopy(answer))
+    return answer
 
 
 def predict(robot: Robot, controller: dict[str, Any], plant: dict[str, Any],
             q: Any, controller_object: Any = None, *, integrator: str | None = None,
             substeps: int | None = None) -> tuple[dict[str, Any] | None, str]:
-    """:func:`_predict`, remembered for the same model object, spec, plant, q, law content
-    and step (the linearisation is about 1.5 ms of a run's fixed cost; sweeps, repeats and the
-    batch's arms ask the same question again); each call gets its own copy."""
-    import copy
-
-    law = getattr(controller_object, "law", None)
-    fingerprint = getattr(law, "fingerprint", None)
-    key = (id(robot.model), repr(controller), repr(plant),
-           np.asarray(q, dtype=float).tobytes(),
-           fingerprint() if callable(fingerprint) else id(controller_object), integrator,
-           substeps)
-    hit = _PREDICTIONS.get(key)
-    if hit is not None and hit[0] is robot.model and (callable(fingerprint)
-                                                      or hit[1] is controller_object):
-        return copy.deepcopy(hit[2])
-    answer = _predict(robot, controller, plant, q, controller_object,
-                      integrator=integrator, substeps=substeps)
-    if len(_PREDICTIONS) >= _PREDICTIONS_MAX:
-        _PREDICTIONS.pop(next(iter(_PREDICTIONS)))
-    _PREDICTIONS[key] = (robot.model, controller_object, copy.deepcopy(answer))
-    return answer
+    """:func:`_predict`, remembered (:func:`remembered`: the linearisation is about 1.5 ms
+    of a run's fixed cost; sweeps, repeats and the batch's arms ask the same question
+    again); each call gets its own copy."""
+    return remembered("prediction", robot, controller, plant, q, controller_object,
+                      (integrator, substeps),
+                      lambda: _predict(robot, controller, plant, q, controller_object,
+                                       integrator=integrator, substeps=substeps))
 
 
 def _predict(robot: Robot, controller: dict[str, Any], plant: dict[str, Any],

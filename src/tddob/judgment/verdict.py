@@ -465,6 +465,16 @@ def run_verdict(t: np.ndarray, error: np.ndarray, de: np.ndarray | None, v_ref: 
 
 def _predicted_floor(robot: Robot, controller: dict[str, Any], plant: dict[str, Any],
                      q: Any, controller_object: Any) -> dict[str, Any] | None:
+    """The analysis' noise floor (:func:`_noise_floor_of`), remembered as the prediction is
+    (about 1.8 ms on the Panda with noisy sensors)."""
+    from tddob.judgment.prediction import remembered
+
+    return remembered("noise floor", robot, controller, plant, q, controller_object, None,
+                      lambda: _noise_floor_of(robot, controller, plant, q, controller_object))
+
+
+def _noise_floor_of(robot: Robot, controller: dict[str, Any], plant: dict[str, Any],
+                    q: Any, controller_object: Any) -> dict[str, Any] | None:
     from tddob.judgment.noise import noise_floor
     from tddob.judgment.prediction import linear_loop
 
