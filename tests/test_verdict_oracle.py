@@ -81,6 +81,7 @@ def test_the_fast_envelope_verdict_equals_the_readable_one(kind):
         floor = float(10.0 ** rng.uniform(-10, -3))
         for kw in ({}, {"tau": tau, "tau_cmd": tau_cmd, "tau_limit": lim.tolist()},
                    {"tau": tau, "tau_cmd": None, "tau_limit": None},
+                   {"tau": tau, "tau_cmd": tau_cmd, "tau_limit": [math.inf, *lim[1:]]},
                    {"clipped": np.any(tau != tau_cmd, axis=1)}):
             for d in (de, None):
                 fast = envelope_verdict(t, e, d, start=start, floor=floor, **kw)

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 import os
 import tempfile
 import threading
@@ -92,8 +93,11 @@ def write_json(path: str | Path, obj: Any, *, indent: int = 2) -> Path:
 def json_ready(obj: Any) -> Any:
     """``obj`` with JSON's types only: dict keys as str, tuples / arrays as lists, numpy
     scalars as Python numbers, and NaN / inf as None (JSON has no non-finite numbers)."""
-    import math
-
+    tp = type(obj)  # the common leaves first, by their exact type
+    if tp is float:
+        return obj if math.isfinite(obj) else None
+    if tp is str or tp is int or tp is bool or obj is None:
+        return obj
     import numpy as np
 
     if isinstance(obj, dict):

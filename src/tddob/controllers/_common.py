@@ -204,6 +204,9 @@ def array_to_list(x: np.ndarray | None) -> Any:
     """JSON-ready nested lists (inf becomes the string "inf")."""
     if x is None:
         return None
+    f = np.asarray(x, dtype=float)
+    if f.ndim and np.isfinite(f).all():  # the same floats, without a Python call per entry
+        return f.tolist()
     return [array_to_list(r) for r in x] if x.ndim > 1 else [
         float(v) if np.isfinite(v) else ("inf" if v > 0 else "-inf") for v in x]
 

@@ -40,21 +40,22 @@ def torque_evidence(t: np.ndarray, tau: np.ndarray, tau_cmd: np.ndarray | None,
                     centres: np.ndarray | None = None) -> dict[str, Any]:
     """The torque's numbers over rows [start, N) cut at ``edges`` (relative to start);
     ``centres``: the pieces' mean instants (:func:`piece_centres`), when already known."""
-    tau = np.asarray(tau, dtype=float)[start:]
+    # one contiguous copy of the window: a Result's columns are strided views of its log
+    tau = np.ascontiguousarray(np.asarray(tau, dtype=float)[start:])
     n, nv = tau.shape
     lim = None if limit is None else np.broadcast_to(np.asarray(limit, dtype=float), (nv,))
     if lim is not None and not np.all(np.isfinite(lim) & (lim > 0)):
         lim = np.where(np.isfinite(lim) & (lim > 0), lim, np.nan)
     out: dict[str, Any] = {"limit": None if lim is None else
                            [None if not math.isfinite(x) else float(x) for x in lim]}
-    clipped = np.zeros(n, dtype=bool)
-    if tau_cmd is not None:
+    last = slice(int(edges[-2]), n)
+    out["at_limit"] = out["at_limit_last"] = 0.0
+    if tau_cmd is not None and n:
         differs = np.asarray(tau_cmd, dtype=float)[start:] != tau
         if differs.any():  # (the per-row any() only where a limit clipped at all)
             clipped = differs.any(axis=1)
-    last = slice(int(edges[-2]), n)
-    out["at_limit"] = float(clipped.mean()) if n else 0.0
-    out["at_limit_last"] = float(clipped[last].mean()) if n else 0.0
+            out["at_limit"] = float(clipped.mean())
+            out["at_limit_last"] = float(clipped[last].mean())
     with np.errstate(over="ignore", invalid="ignore"):  # a run at the divergence bounds
         step = np.sqrt(np.mean(np.diff(tau, axis=0) ** 2, axis=0)) if n > 1 else np.zeros(nv)
     out["step_rms"] = step.tolist()
@@ -64,21 +65,26 @@ def torque_evidence(t: np.ndarray, tau: np.ndarray, tau_cmd: np.ndarray | None,
         with np.errstate(invalid="ignore"):
             ch = step / lim
             sw = span / (2 * lim)
-        j = int(np.nanargmax(ch))
-        out.update(chatter=float(np.nanmax(ch)), chatter_joint=j,
-                   swing=float(np.nanmax(sw)))
+        j = int(np.argmax(ch) if not np.isnan(ch).any() else np.nanargmax(ch))
+        out.update(chatter=float(ch[j]), chatter_joint=j, swing=_nanmax(sw))
     else:
         out.update(chatter=math.nan, chatter_joint=int(np.argmax(step)), swing=math.nan)
     tt = np.asarray(t, dtype=float)[start:]
     var = _piece_variation(tau, edges)
     if centres is None:
         centres = piece_centres(tt, edges)
-    scale = float(np.nanmax(lim)) if lim is not None and np.any(np.isfinite(lim)) else \
+    scale = _nanmax(lim) if lim is not None and np.any(np.isfinite(lim)) else \
         max(float(np.abs(tau).max()), 1.0)
     out["variation"] = (float(var[0]), float(var[-1]))
     out["rate"] = (line_slope(centres, np.log(np.maximum(var, 1e-12 * scale)))
                    if len(edges) > 2 and tt[-1] > tt[0] else math.nan)
     return out
+
+
+def _nanmax(x: np.ndarray) -> float:
+    """np.nanmax of a vector with a finite entry (its plain max when it has no NaN: the
+    nan-functions copy it first)."""
+    return float(x.max() if not np.isnan(x).any() else np.nanmax(x))
 
 
 def line_slope(x: np.ndarray, y: np.ndarray) -> float:
