@@ -363,3 +363,51 @@ def test_kernel_runs_the_panda_behind_its_interface() -> None:
     assert_same(fast, slow)
     assert fast.metadata["interface"] == slow.metadata["interface"]
     assert slow.metadata["interface"]["rate_limited_instants"] > 0
+
+
+@needs_kernel
+def test_kernel_chunks_draw_the_noise_as_the_sensors_do(two_link: Robot,
+                                                        monkeypatch: pytest.MonkeyPatch) -> None:
+    """A run over several kernel calls (ROWS instants each, the last one partial) equals
+    the reference loop: the noise of several of SensorState's 256-row draws is one
+    Generator call, the reference and the disturbance are evaluated per call."""
+    monkeypatch.setattr(kernel_loop, "ROWS", 512)
+    import types
+
+    assert kernel_loop.chunk_rows(types.SimpleNamespace(n=1300), 7) == 512  # type: ignore[arg-type]
+    plant = Plant(two_link, **PLANTS["quantised_noisy+stribeck"])
+    name, params, mhat = LAWS[2]  # TD DOB with the (noisy) accelerometer
+    kw = dict(duration=1.3, q0=Q0, seed=11, log_every=3, check_reference="ignore")
+    ref = Quintic(Q0, QF, 0.6)
+    fast = simulate(plant, build(name, nv=2, Mhat=mhat, T=T, Kp=100.0, Kd=20.0, **params),
+                    ref, loop="kernel", **kw)
+    slow = simulate(plant, build(name, nv=2, Mhat=mhat, T=T, Kp=100.0, Kd=20.0, **params),
+                    ref, loop="reference", **kw)
+    assert len(slow) == 434 and fast.metadata["loop"] == "kernel"
+    assert_same(fast, slow)
+
+
+@needs_kernel
+@pytest.mark.parametrize("threads", [1, 2])
+def test_kernel_batch_shared_reference_and_a_diverging_arm(two_link: Robot,
+                                                           threads: int) -> None:
+    """Arms following one Reference object share its buffer; an arm that diverges stops
+    while the others run on: each is simulate() of that arm alone with its seed, bit for
+    bit, and the arms that hold equal the reference loop."""
+    plant = Plant(two_link, **PLANTS["quantised_noisy+stribeck"], tau_limit=None)
+    gains = [(100.0, 20.0), (4e6, 1e4), (100.0, 20.0)]  # the middle arm diverges
+
+    def make(b: int) -> Any:
+        return build("stddob", nv=2, Mhat=MHAT, T=T, Kp=gains[b][0], Kd=gains[b][1], K=1.0)
+
+    ref = Quintic(Q0, QF, 0.2)
+    kw = dict(duration=0.6, q0=Q0, check_reference="ignore", substeps=1, v_bound=50.0)
+    br = simulate_batch(plant, [make(b) for b in range(3)], ref, T=T, seeds=[4, 5, 6],
+                        threads=threads, **kw)
+    assert br[1].diverged_at is not None and br[0].diverged_at is None
+    for b in range(3):
+        assert br[b].metadata["loop"] == "kernel"
+        assert_same(br[b], simulate(plant, make(b), ref, seed=4 + b, loop="kernel", **kw), 0.0)
+        if b != 1:  # (the diverging loop amplifies rounding by its gain every instant)
+            assert_same(br[b], simulate(plant, make(b), ref, seed=4 + b, loop="reference",
+                                        **kw))

@@ -29,7 +29,8 @@ find_package(pinocchio CONFIG REQUIRED)
 
 # NOMINSIZE: nanobind's default -Os would make Eigen's code several times slower
 nanobind_add_module(_ext NB_STATIC NOMINSIZE kernel.cpp)
-target_link_libraries(_ext PRIVATE pinocchio::pinocchio_default)
+find_package(Threads REQUIRED)  # run_arms: a batch's arms on std::threads
+target_link_libraries(_ext PRIVATE pinocchio::pinocchio_default Threads::Threads)
 target_compile_features(_ext PRIVATE cxx_std_17)
 # the wheel's libraries, found beside the module at run time (the cmeel.prefix folder two
 # levels above tddob/_kernel, where the pin wheel installs them)

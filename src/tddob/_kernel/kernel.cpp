@@ -1,12 +1,16 @@
 // The compiled closed loop: the contract of tddob.loop.contract for a controller given by
 // its LinearLaw's matrices, one function per step of the contract. Python evaluates the
-// reference, the disturbance and the sensor noise per chunk and passes them as arrays; the
-// run's state (theta, v, the law's x, the delayed torque, the differencer's memory and the
-// counters) lives in numpy arrays that Python owns: nothing is kept here between calls
-// except the Pinocchio model and its scratch Data.
+// reference, the disturbance and the sensor noise per chunk into buffers it owns; an Arm
+// views those buffers, the run's state (theta, v, the law's x, the delayed torque, the
+// differencer's memory, the counters) and its log, all numpy arrays that Python owns: nothing
+// of a run is kept here between calls but the views, the model and the scratch.
+// run_chunk runs one arm; run_arms runs a batch's arms on threads (each arm its own model
+// copy, configuration, state and inputs), both with the GIL released.
 #include <nanobind/eigen/dense.h>
 #include <nanobind/nanobind.h>
+#include <nanobind/ndarray.h>
 #include <nanobind/stl/string.h>
+#include <nanobind/stl/vector.h>
 
 #include <pinocchio/algorithm/aba.hpp>
 #include <pinocchio/algorithm/crba.hpp>
@@ -19,29 +23,28 @@
 #include <Eigen/LU>
 
 #include <algorithm>
+#include <atomic>
 #include <cmath>
 #include <cstdint>
+#include <exception>
+#include <stdexcept>
 #include <string>
+#include <thread>
+#include <vector>
 
 namespace nb = nanobind;
 
 using Vec = Eigen::VectorXd;
 using MatR = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
-using RefV = Eigen::Ref<Vec>;
 using CRefV = Eigen::Ref<const Vec>;
-using RefM = Eigen::Ref<MatR>;
-using CRefM = Eigen::Ref<const MatR>;
-using Counters = Eigen::Ref<Eigen::Matrix<int64_t, Eigen::Dynamic, 1>>;
-using Flags = Eigen::Matrix<uint8_t, Eigen::Dynamic, 1>;
-using RefFlagsM =
-    Eigen::Ref<Eigen::Matrix<uint8_t, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>>;
+using Index = Eigen::Index;
 
 // One arm's rigid-body dynamics: the Robot's own Pinocchio model (deserialised) and scratch.
 struct Dynamics {
   using JointMimic = pinocchio::JointModelMimicTpl<double, 0, pinocchio::JointCollectionDefaultTpl>;
   pinocchio::Model model;
   pinocchio::Data data;
-  Vec q_neutral, q, th, u, acc;
+  Vec q_neutral, q, th, da, acc;
   Eigen::PartialPivLU<Eigen::MatrixXd> lu;
   bool vector_space, mimic;
 
@@ -51,16 +54,17 @@ struct Dynamics {
     data = pinocchio::Data(model);
     q_neutral = pinocchio::neutral(model);
     q = q_neutral;
-    u = Vec::Zero(model.nv);
+    th = Vec::Zero(model.nv);
+    da = Vec::Zero(model.nv);
     acc = Vec::Zero(model.nv);
     vector_space = model.nq == model.nv;
     mimic = !model.mimicking_joints.empty();
   }
 
-  // the same model with its own scratch (one per thread of a batch)
+  // the same model with its own scratch (one per arm of a batch)
   Dynamics(const Dynamics &other)
       : model(other.model), data(other.model), q_neutral(other.q_neutral),
-        q(other.q_neutral), th(other.q_neutral.size()), u(Vec::Zero(other.model.nv)),
+        q(other.q_neutral), th(Vec::Zero(other.model.nv)), da(Vec::Zero(other.model.nv)),
         acc(Vec::Zero(other.model.nv)), vector_space(other.vector_space),
         mimic(other.mimic) {}
 
@@ -94,8 +98,33 @@ struct Dynamics {
   // (every argument an Eigen::Ref<const VectorXd>: the calls resolve to libpinocchio's
   // own explicit instantiations instead of compiling the algorithms into this module)
 
-  // the forward dynamics: ABA(q(theta), v, tau), or CRBA + RNEA and a solve where the
-  // model has mimic joints (Pinocchio's ABA refuses them; as forward_dynamics_function)
+  // the loop's forward dynamics: ABA(q(theta), v, tau) in Pinocchio's WORLD convention
+  // (the one abaInParallel runs: about 15 % cheaper than the LOCAL one of a Python pin.aba
+  // call, equal to it to rounding); CRBA + RNEA and a solve where the model has mimic
+  // joints (Pinocchio's ABA refuses them; as forward_dynamics_function)
+  const Vec &forward(const CRefV &theta, const CRefV &v, const CRefV &tau) {
+    if (mimic) return solve_dynamics(theta, v, tau);
+    return pinocchio::aba(model, data, CRefV(config(theta)), v, tau,
+                          pinocchio::Convention::WORLD);
+  }
+
+  // a + M^-1 dtau at the (q, v) of the last forward(), whose acceleration was a: ABA is
+  // linear in the torque, so the same state under another torque needs no second ABA;
+  // M^-1 comes from that ABA's own factorisation (a fifth of the cost of an ABA), with
+  // mimic joints from the LU of that solve
+  const Vec &forward_change(const Vec &a, const Vec &dtau) {
+    if (mimic) {
+      da = lu.solve(dtau);
+    } else {
+      pinocchio::computeMinverse(model, data);
+      da.noalias() = data.Minv.selfadjointView<Eigen::Upper>() * dtau;
+    }
+    da += a;
+    return da;
+  }
+
+  // ABA(q(theta), v, tau) as a Python pin.aba call computes it (LOCAL convention; the
+  // solve with mimic joints, as forward_dynamics_function)
   const Vec &aba(const CRefV &theta, const CRefV &v, const CRefV &tau) {
     if (mimic) return solve_dynamics(theta, v, tau);
     return pinocchio::aba(model, data, CRefV(config(theta)), v, tau);
@@ -114,8 +143,8 @@ struct Dynamics {
     return acc;
   }
 
-  // M(q(theta)), both triangles
-  MatR mass(const CRefV &theta) {
+  // M(q(theta)), both triangles (in data.M)
+  const Eigen::MatrixXd &mass(const CRefV &theta) {
     pinocchio::crba(model, data, CRefV(config(theta)));
     data.M.triangularView<Eigen::StrictlyLower>() =
         data.M.transpose().triangularView<Eigen::StrictlyLower>();
@@ -133,7 +162,28 @@ struct Dynamics {
   }
 };
 
-// Everything a run is, set once from Python (empty vectors mean "none").
+// A matrix product over the columns that are not all zero: out = M z as M[:, cols] z[cols]
+// (the built-in laws' matrices are mostly zero blocks: PD's D reads 4 of its 6 inputs).
+struct Product {
+  MatR M;                   // rows x cols.size()
+  std::vector<Index> cols;  // the columns of the full matrix kept
+
+  void set(const MatR &full) {
+    cols.clear();
+    for (Index j = 0; j < full.cols(); ++j)
+      if ((full.col(j).array() != 0.0).any()) cols.push_back(j);
+    M.resize(full.rows(), static_cast<Index>(cols.size()));
+    for (Index k = 0; k < M.cols(); ++k) M.col(k) = full.col(cols[k]);
+  }
+
+  // out = M z; zc: scratch of cols.size()
+  void apply(const Vec &z, Vec &zc, Vec &out) const {
+    for (Index k = 0; k < M.cols(); ++k) zc[k] = z[cols[k]];
+    out.noalias() = M * zc;
+  }
+};
+
+// Everything a run is, set once from Python (empty vectors mean "none"), then prepare().
 struct Config {
   // the loop
   double T = 0, h = 0, q_bound = 0, v_bound = 0;
@@ -155,44 +205,149 @@ struct Config {
   // the interface (plant.Interface; empty: off): the rate limit x T, the drive's own
   // gravity, the lateness delta_k [s] and the missed instants (k = 0 .. n, drawn in Python)
   Vec rate_step, late;
-  Flags missed;
+  Eigen::Matrix<uint8_t, Eigen::Dynamic, 1> missed;
   bool drive_gravity = false;
+  // the law as two products over z = [x | q_d v_d a_d | q_m v_m a_m | tau_applied]
+  // (prepare): y = [C D 0] z, x+ = [A B E] z
+  Product out, next;
+  Index nv = 0, nx = 0;
+  bool prepared = false;
+
+  void prepare() {
+    nv = D.cols() / 6;
+    nx = A.rows();
+    if (D.cols() != 6 * nv || C.rows() != D.rows() || C.cols() != nx || A.cols() != nx ||
+        B.rows() != nx || B.cols() != 6 * nv || E.rows() != nx || E.cols() != nv ||
+        D.rows() < nv || F.rows() != D.rows() || F.cols() != nv)
+      throw std::invalid_argument("Config.prepare: the law's matrices do not fit together");
+    const Index nz = nx + 7 * nv;
+    MatR Y = MatR::Zero(D.rows(), nz), X = MatR::Zero(nx, nz);
+    Y.leftCols(nx) = C;
+    Y.middleCols(nx, 6 * nv) = D;
+    X.leftCols(nx) = A;
+    X.middleCols(nx, 6 * nv) = B;
+    X.rightCols(nv) = E;
+    out.set(Y);
+    next.set(X);
+    prepared = true;
+  }
 };
 
-// The state of one arm between chunks (views of numpy arrays that Python owns).
-struct State {
-  RefV theta, v, x, tau_prev, q_prev;
-  Counters counters;  // [next instant k, logged rows, ideal-loop saturations, stopped,
-                     //  the first saturated instant]
-  RefV g_prev;        // the drive's g(q_{k-1}) (g(q_0) before the run)
-  RefFlagsM limited;  // (n + 1, nv): where the rate limit changed the torque (or 0 x 0)
-};
-
-// Scratch of one chunk call.
+// Scratch of one arm, allocated once per run.
 struct Work {
-  Vec f, d, mq, mv, ma, u, y, tau_cmd, tau_app, a, dhat, x_next;
-  Vec th2, v2, a1, a2, a3, a4, v1, v3, v4, fs, ds;
+  Vec f, d, mq, mv, ma, a_minus, z, zc, y, tau_cmd, tau_app, dtau, a, dhat, x_next;
+  Vec th2, v2, a1, a2, a3, v1, v3, v4, fs, ds, rhs, u;
   Vec g, tau_arm, before, tau_in, a_seg, a_sub;  // the interface's
-  Work(int n, int nx, int ny) {
-    for (Vec *w : {&f, &d, &mq, &mv, &ma, &tau_cmd, &tau_app, &a, &th2, &v2, &a1, &a2, &a3,
-                   &a4, &v1, &v3, &v4, &fs, &ds, &g, &tau_arm, &before, &tau_in, &a_seg,
-                   &a_sub})
+  MatR MG;
+  Eigen::PartialPivLU<MatR> lu;
+  Work(const Config &c, Index n) {
+    for (Vec *w : {&f, &d, &mq, &mv, &ma, &a_minus, &tau_cmd, &tau_app, &dtau, &a, &th2, &v2,
+                   &a1, &a2, &a3, &v1, &v3, &v4, &fs, &ds, &rhs, &u, &g, &tau_arm, &before,
+                   &tau_in, &a_seg, &a_sub})
       *w = Vec::Zero(n);
-    u = Vec::Zero(6 * n);
-    y = Vec::Zero(ny);
-    dhat = Vec::Zero(ny > n ? ny - n : 0);
-    x_next = Vec::Zero(nx);
+    z = Vec::Zero(c.nx + 7 * n);
+    zc = Vec::Zero(std::max(c.out.M.cols(), c.next.M.cols()));
+    y = Vec::Zero(c.D.rows());
+    dhat = Vec::Zero(c.D.rows() - n);
+    x_next = Vec::Zero(c.nx);
+    MG = MatR::Zero(n, n);
+    lu = Eigen::PartialPivLU<MatR>(n);
+  }
+};
+
+// views of a C-contiguous float64 / int64 numpy array (Python owns it)
+using Arr = nb::ndarray<double, nb::c_contig, nb::device::cpu>;
+using IArr = nb::ndarray<int64_t, nb::c_contig, nb::device::cpu>;
+using BArr = nb::ndarray<uint8_t, nb::c_contig, nb::device::cpu>;
+using MapV = Eigen::Map<Vec>;
+using MapM = Eigen::Map<MatR>;
+
+MapV vec(Arr &a) {
+  if (a.ndim() != 1) throw std::invalid_argument("Arm: expected a 1-d array");
+  return MapV(a.data(), static_cast<Index>(a.shape(0)));
+}
+MapM mat(Arr &a) {
+  if (a.ndim() != 2) throw std::invalid_argument("Arm: expected a 2-d array");
+  return MapM(a.data(), static_cast<Index>(a.shape(0)), static_cast<Index>(a.shape(1)));
+}
+// c itself once it is prepared for a model of n joints (else the Arm is refused)
+const Config &prepared(const Config &c, Index n) {
+  if (!c.prepared || c.nv != n)
+    throw std::invalid_argument("Arm: the Config is not prepared for this model");
+  return c;
+}
+
+// One arm's run: its model and configuration, views of the arrays Python owns (the state
+// between calls, this chunk's inputs, the log) and its scratch.
+struct Arm {
+  Dynamics &dyn;
+  const Config &c;
+  Arr theta_, v_, x_, tau_prev_, q_prev_, ref_, dist_, noise_, block_, times_, dhat_, g_prev_;
+  IArr counters_;
+  BArr limited_;
+  MapV theta, v, x, tau_prev, q_prev;
+  Eigen::Map<Eigen::Matrix<int64_t, Eigen::Dynamic, 1>> counters;  // [next instant k,
+  // logged rows, ideal-loop saturations, stopped (1 diverged, 2 done), first saturated k]
+  MapM ref, dist, noise;  // (rows, 3nv), (rows * evaluations, nv), (rows, noise columns)
+  MapM block, dhat;       // the log: (log rows, 10 nv), (log rows, ny - nv)
+  MapV times;
+  MapV g_prev;  // the drive's g(q_{k-1}) (g(q_0) before the run)
+  Eigen::Map<Eigen::Matrix<uint8_t, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>>
+      limited;  // (n + 1, nv): where the rate limit changed the torque (or 0 x 0)
+  Work w;
+
+  Arm(Dynamics &dyn_, const Config &c_, Arr theta0, Arr v0, Arr x0, Arr tp, Arr qp,
+      IArr cnt, Arr ref0, Arr dist0, Arr noise0, Arr block0, Arr times0, Arr dhat0,
+      Arr gp, BArr lim)
+      : dyn(dyn_), c(c_), theta_(theta0), v_(v0), x_(x0), tau_prev_(tp), q_prev_(qp),
+        ref_(ref0), dist_(dist0), noise_(noise0), block_(block0), times_(times0),
+        dhat_(dhat0), g_prev_(gp), counters_(cnt), limited_(lim), theta(vec(theta_)), v(vec(v_)), x(vec(x_)),
+        tau_prev(vec(tau_prev_)), q_prev(vec(q_prev_)),
+        counters(counters_.data(), static_cast<Index>(counters_.size())), ref(mat(ref_)),
+        dist(mat(dist_)), noise(mat(noise_)), block(mat(block_)), dhat(mat(dhat_)),
+        times(vec(times_)), g_prev(vec(g_prev_)),
+        limited(limited_.data(), limited_.ndim() == 2 ? Index(limited_.shape(0)) : 0,
+                limited_.ndim() == 2 ? Index(limited_.shape(1)) : 0),
+        w(prepared(c_, dyn_.model.nv), dyn_.model.nv) {
+    const Index n = dyn.model.nv;
+    auto need = [](bool ok, const char *what) {
+      if (!ok) throw std::invalid_argument(std::string("Arm: ") + what);
+    };
+    need(theta.size() == n && v.size() == n && tau_prev.size() == n &&
+             q_prev.size() == n && x.size() == c.nx,
+         "the state's sizes differ from the model's and the law's");
+    need(counters.size() == 5, "counters must have 5 entries");
+    need(ref.cols() == 3 * n, "ref must have 3 nv columns");
+    need(!c.disturbance || (dist.cols() == n && dist.rows() >= ref.rows() * evaluations()),
+         "dist must have a row per evaluation time of every instant");
+    need(noise.rows() >= ref.rows(), "noise must have a row per instant");
+    need(block.cols() == 10 * n && times.size() == block.rows(), "the log's shape");
+    need(!c.has_dhat || (dhat.rows() == block.rows() && dhat.cols() == c.D.rows() - n),
+         "the d_hat log's shape");
+    need(g_prev.size() == n, "g_prev must have nv entries");
+    const bool drive = c.rate_step.size() || c.missed.size();
+    need(!drive || (limited.rows() == c.n + 1 && limited.cols() == n),
+         "limited must be (n + 1, nv) with the rate limit or missed cycles");
+    need(!c.rate_step.size() || c.rate_step.size() == n, "rate_step must have nv entries");
+    need(!c.missed.size() || c.missed.size() == c.n + 1, "missed must have n + 1 entries");
+    need(!c.late.size() || c.late.size() == c.n + 1, "late must have n + 1 entries");
+  }
+
+  // the disturbance's evaluation times per instant (each sub-step, each RK4 stage, each
+  // of a late period's two segments)
+  Index evaluations() const {
+    return (c.rk4 ? 3 : 1) * c.substeps * (c.late.size() ? 2 : 1);
   }
 };
 
 // ------------------------------------------------------------------ the plant's forces
 // f(v) = c(v) s(v) + Fv v; s = sgn or tanh(v / smooth); c = Fc or the Stribeck level
-void friction(const Config &c, const Vec &v, Vec &f) {
+void friction(const Config &c, const CRefV &v, Vec &f) {
   if (!c.friction) {
     f.setZero();
     return;
   }
-  for (Eigen::Index i = 0; i < v.size(); ++i) {
+  for (Index i = 0; i < v.size(); ++i) {
     double s = c.smooth > 0 ? std::tanh(v[i] * (1.0 / c.smooth))
                             : static_cast<double>((v[i] > 0) - (v[i] < 0));
     double level = c.Fc[i];
@@ -205,7 +360,7 @@ void friction(const Config &c, const Vec &v, Vec &f) {
 }
 
 // the disturbance at one of the instant's evaluation times (zero without one)
-void disturbance(const Config &c, const CRefM &dist, Eigen::Index row, Vec &d) {
+void disturbance(const Config &c, const MapM &dist, Index row, Vec &d) {
   if (c.disturbance) {
     d = dist.row(row).transpose();
   } else {
@@ -213,45 +368,46 @@ void disturbance(const Config &c, const CRefM &dist, Eigen::Index row, Vec &d) {
   }
 }
 
-// ABA(q, v, tau - f + d)
-const Vec &accel(Dynamics &dyn, const Vec &theta, const Vec &v, const Vec &tau, const Vec &f,
-          const Vec &d) {
-  dyn.u = tau - f + d;
-  return dyn.aba(theta, v, dyn.u);
+// ABA(q, v, tau - f + d); u: scratch for the torque
+const Vec &accel(Dynamics &dyn, const CRefV &theta, const CRefV &v, const CRefV &tau,
+                 const CRefV &f, const CRefV &d, Vec &u) {
+  u = tau - f + d;
+  return dyn.forward(theta, v, u);
 }
 
 // -------------------------------------------------------------------- 1. divergence
-bool diverged(const Config &c, const Vec &theta, const Vec &v) {
+bool diverged(const Config &c, const MapV &theta, const MapV &v) {
   if (!theta.allFinite() || !v.allFinite()) return true;
   return theta.cwiseAbs().maxCoeff() > c.q_bound || v.cwiseAbs().maxCoeff() > c.v_bound;
 }
 
 // ------------------------------------------------------------------- 2. measurements
 // the encoders / tachometers: noise, quantisation, differencing (as SensorState.read)
-void measure(const Config &c, State &s, bool first, const CRefV &noise, Work &w) {
-  const Eigen::Index n = s.theta.size();
+void measure(Arm &s, bool first, const double *noise) {
+  const Config &c = s.c;
+  Work &w = s.w;
+  const Index n = s.theta.size();
+  w.mq = s.theta;
   if (!c.sensors) {
-    w.mq = s.theta;
     w.mv = s.v;
     return;
   }
-  Eigen::Index off = 0;
-  w.mq = s.theta;
+  Index off = 0;
   if (c.noisy_pos) {
-    w.mq += noise.segment(off, n);
+    w.mq += Eigen::Map<const Vec>(noise + off, n);
     off += n;
   }
   if (c.resolution.size()) {
-    for (Eigen::Index i = 0; i < n; ++i)
+    for (Index i = 0; i < n; ++i)
       w.mq[i] = std::nearbyint(w.mq[i] / c.resolution[i]) * c.resolution[i];
   }
   if (c.difference) {
     if (first) s.q_prev = (s.v * (-c.T)) + w.mq;
     w.mv = (w.mq - s.q_prev) * (1.0 / c.T);
     s.q_prev = w.mq;
-    if (c.noisy_vel) w.mv += noise.segment(off, n);
+    if (c.noisy_vel) w.mv += Eigen::Map<const Vec>(noise + off, n);
   } else if (c.noisy_vel) {
-    w.mv = s.v + noise.segment(off, n);
+    w.mv = s.v + Eigen::Map<const Vec>(noise + off, n);
   } else {
     w.mv = s.v;
   }
@@ -259,52 +415,60 @@ void measure(const Config &c, State &s, bool first, const CRefV &noise, Work &w)
 
 // the drive's own gravity compensation: g(q_k) (held over the period; zeros without);
 // before the run the drive held the arm, g_{-1} = g(q_0) (as Arm.gravity)
-void drive_gravity(const Config &c, Dynamics &dyn, State &s, bool first, Work &w) {
-  if (!c.drive_gravity) return;
-  w.g = dyn.gravity(s.theta);
-  if (first) s.g_prev = w.g;
+void drive_gravity(Arm &s, bool first) {
+  if (!s.c.drive_gravity) return;
+  s.w.g = s.dyn.gravity(s.theta);
+  if (first) s.g_prev = s.w.g;
 }
 
 // the accelerometer: a_k^- = ABA(q, v, tau_{k-1} (+ g(q_{k-1})) - f + d) plus its noise
-void accelerometer(const Config &c, Dynamics &dyn, State &s, const CRefV &noise,
-                   Work &w) {
+void accelerometer(Arm &s, const double *noise) {
+  const Config &c = s.c;
+  Work &w = s.w;
   if (c.drive_gravity) {
     w.tau_in = s.tau_prev + s.g_prev;
   } else {
     w.tau_in = s.tau_prev;
   }
-  w.ma = accel(dyn, s.theta, s.v, w.tau_in, w.f, w.d);
+  w.a_minus = accel(s.dyn, s.theta, s.v, w.tau_in, w.f, w.d, w.u);
+  w.ma = w.a_minus;
   if (c.sensors && c.noisy_acc) {
-    const Eigen::Index n = s.theta.size();
-    const Eigen::Index off = n * (int(c.noisy_pos) + int(c.noisy_vel));
-    w.ma += noise.segment(off, n);
+    const Index n = s.theta.size();
+    const Index off = n * (int(c.noisy_pos) + int(c.noisy_vel));
+    w.ma += Eigen::Map<const Vec>(noise + off, n);
   }
 }
 
 // ------------------------------------------------------------------------ 3. control
 // y = C x + D u with u = [q_d v_d a_d q v a]; tau_cmd = y[:nv], clipped by the law's limit
-void control(const Config &c, State &s, const CRefV &ref, Work &w) {
-  const Eigen::Index n = s.theta.size();
-  w.u.head(3 * n) = ref;
-  w.u.segment(3 * n, n) = w.mq;
-  w.u.segment(4 * n, n) = w.mv;
+void control(Arm &s, Index i) {
+  const Config &c = s.c;
+  Work &w = s.w;
+  const Index n = s.theta.size(), nx = c.nx;
+  w.z.head(nx) = s.x;
+  w.z.segment(nx, 3 * n) = s.ref.row(i).transpose();
+  w.z.segment(nx + 3 * n, n) = w.mq;
+  w.z.segment(nx + 4 * n, n) = w.mv;
   if (c.acceleration == 1) {
-    w.u.segment(5 * n, n) = w.ma;
+    w.z.segment(nx + 5 * n, n) = w.ma;
   } else {
-    w.u.segment(5 * n, n).setZero();
+    w.z.segment(nx + 5 * n, n).setZero();
   }
-  w.y.noalias() = c.D * w.u;
-  if (c.C.cols()) w.y.noalias() += c.C * s.x;
+  c.out.apply(w.z, w.zc, w.y);
   w.tau_cmd = w.y.head(n);
   if (c.law_limit.size()) w.tau_cmd = w.tau_cmd.cwiseMin(c.law_limit).cwiseMax(-c.law_limit);
 }
 
 // the ideal loop: (M + G) a = tau0 - h - f + d, tau = tau0 - G a (the plant's M, h)
-void ideal_loop(const Config &c, Dynamics &dyn, State &s, Work &w) {
-  MatR MG = dyn.mass(s.theta) + c.G;
-  Vec rhs = w.tau_cmd - dyn.bias(s.theta, s.v) - w.f + w.d;
-  Vec a = MG.partialPivLu().solve(rhs);
-  w.tau_cmd -= c.G * a;
+void ideal_loop(Arm &s) {
+  const Config &c = s.c;
+  Work &w = s.w;
+  w.MG = s.dyn.mass(s.theta);
+  w.MG += c.G;
+  w.rhs = w.tau_cmd - s.dyn.bias(s.theta, s.v) - w.f + w.d;
+  w.lu.compute(w.MG);
+  w.a1 = w.lu.solve(w.rhs);
+  w.tau_cmd.noalias() -= c.G * w.a1;
 }
 
 // ---------------------------------------------------------------------- 4. saturation
@@ -321,11 +485,13 @@ bool saturate(const Config &c, Work &w) {
 // the drive's rules after the effort limit (contract.drive_torque): on a missed cycle the
 // previous applied torque is held; else the rate limit clips tau into tau_{k-1} +- rate T;
 // limited[k] says where the rate limit changed it
-void drive(const Config &c, State &s, int64_t k, Work &w) {
+void drive(Arm &s, int64_t k) {
+  const Config &c = s.c;
+  Work &w = s.w;
   const bool rate = c.rate_step.size() > 0;
   if (!rate && !c.missed.size()) return;
   const bool missed = c.missed.size() && c.missed[k];
-  for (Eigen::Index i = 0; i < w.tau_app.size(); ++i) {
+  for (Index i = 0; i < w.tau_app.size(); ++i) {
     const double prev = s.tau_prev[i];
     double tau = w.tau_app[i];
     bool limited = false;
@@ -354,173 +520,212 @@ void arm_torque(const Config &c, Work &w) {
 }
 
 // the law's commit: d_hat (with F tau) and x+ = A x + B u + E tau_applied
-void commit(const Config &c, State &s, Work &w) {
-  const Eigen::Index n = s.theta.size();
+void commit(Arm &s) {
+  const Config &c = s.c;
+  Work &w = s.w;
+  const Index n = s.theta.size();
   if (c.has_dhat) {
     w.dhat = w.y.tail(w.y.size() - n);
     if (c.post_output) w.dhat.noalias() += c.F.bottomRows(c.F.rows() - n) * w.tau_app;
   }
-  if (c.A.rows()) {
-    w.x_next.noalias() = c.A * s.x;
-    w.x_next.noalias() += c.B * w.u;
-    w.x_next.noalias() += c.E * w.tau_app;
+  if (c.nx) {
+    w.z.tail(n) = w.tau_app;
+    c.next.apply(w.z, w.zc, w.x_next);
     s.x = w.x_next;
   }
 }
 
+// a_k^+ = ABA(q, v, tau_arm - f + d), the logged acceleration; with the accelerometer
+// the state is the one its a_k^- was computed at: a_k^- + M^-1 (tau_arm - its torque)
+void acceleration(Arm &s) {
+  Work &w = s.w;
+  if (s.c.acceleration == 1) {
+    w.dtau = w.tau_arm - w.tau_in;
+    w.a = s.dyn.forward_change(w.a_minus, w.dtau);
+  } else {
+    w.a = accel(s.dyn, s.theta, s.v, w.tau_arm, w.f, w.d, w.u);
+  }
+}
+
 // ----------------------------------------------------------------------------- log
-void log_row(const Config &c, State &s, double t, const CRefV &ref, const Work &w,
-             int64_t row, RefM &block, RefV &times, RefM &dhat) {
-  const Eigen::Index n = s.theta.size();
-  times[row] = t;
-  auto r = block.row(row);
+void log_row(Arm &s, double t, Index i) {
+  const Work &w = s.w;
+  const Index n = s.theta.size();
+  const Index row = static_cast<Index>(s.counters[1]);
+  s.times[row] = t;
+  auto r = s.block.row(row);
   r.segment(0, n) = s.theta.transpose();
   r.segment(n, n) = s.v.transpose();
   r.segment(2 * n, n) = w.a.transpose();
   r.segment(3 * n, n) = w.tau_cmd.transpose();
   r.segment(4 * n, n) = w.tau_app.transpose();
-  r.segment(5 * n, 3 * n) = ref.transpose();
+  r.segment(5 * n, 3 * n) = s.ref.row(i);
   r.segment(8 * n, n) = w.f.transpose();
   r.segment(9 * n, n) = w.d.transpose();
-  if (c.has_dhat) dhat.row(row) = w.dhat.transpose();
+  if (s.c.has_dhat) s.dhat.row(row) = w.dhat.transpose();
+  s.counters[1] += 1;
 }
 
 // ------------------------------------------------------------ 5. the plant over a period
 // one classic RK4 step of h of (theta' = v, v' = a), torque held; the stage disturbances
 // are rows j0 (t), j0 + 1 (t + h/2) and j0 + 2 (t + h) of the instant's evaluation times
-void rk4_step(const Config &c, Dynamics &dyn, State &s, const Vec &a1, const Vec &tau,
-              double h, const CRefM &dist, Eigen::Index j0, Work &w) {
+void rk4_step(Arm &s, const Vec &a1, const Vec &tau, double h, Index j0) {
+  const Config &c = s.c;
+  Work &w = s.w;
   const double half = 0.5 * h;
   w.v1 = s.v;
   w.a1 = a1;
   w.v2 = w.v1 + half * w.a1;
   w.th2 = s.theta + half * w.v1;
   friction(c, w.v2, w.fs);
-  disturbance(c, dist, j0 + 1, w.ds);
-  w.a2 = accel(dyn, w.th2, w.v2, tau, w.fs, w.ds);
+  disturbance(c, s.dist, j0 + 1, w.ds);
+  w.a2 = accel(s.dyn, w.th2, w.v2, tau, w.fs, w.ds, w.u);
   w.v3 = w.v1 + half * w.a2;
   w.th2 = s.theta + half * w.v2;
   friction(c, w.v3, w.fs);
-  w.a3 = accel(dyn, w.th2, w.v3, tau, w.fs, w.ds);
+  w.a3 = accel(s.dyn, w.th2, w.v3, tau, w.fs, w.ds, w.u);
   w.v4 = w.v1 + h * w.a3;
   w.th2 = s.theta + h * w.v3;
   friction(c, w.v4, w.fs);
-  disturbance(c, dist, j0 + 2, w.ds);
-  w.a4 = accel(dyn, w.th2, w.v4, tau, w.fs, w.ds);
+  disturbance(c, s.dist, j0 + 2, w.ds);
+  const Vec &a4 = accel(s.dyn, w.th2, w.v4, tau, w.fs, w.ds, w.u);
   const double k = h / 6.0;
   s.theta += k * (w.v1 + 2.0 * w.v2 + 2.0 * w.v3 + w.v4);
-  s.v += k * (w.a1 + 2.0 * w.a2 + 2.0 * w.a3 + w.a4);
+  s.v += k * (w.a1 + 2.0 * w.a2 + 2.0 * w.a3 + a4);
 }
 
 // hold tau over substeps Euler or RK4 steps of h (Arm._integrate); a1 is the acceleration
 // at the start, the disturbance rows d0 .. (per sub-step: 1 Euler, 3 RK4)
-void integrate(const Config &c, Dynamics &dyn, State &s, const Vec &a1, const Vec &tau,
-               double h, const CRefM &dist, Eigen::Index d0, Work &w) {
-  const Eigen::Index per = c.rk4 ? 3 : 1;  // evaluation times per sub-step
-  w.a_sub = a1;
+void integrate(Arm &s, const Vec &a1, const Vec &tau, double h, Index d0) {
+  const Config &c = s.c;
+  Work &w = s.w;
+  const Index per = c.rk4 ? 3 : 1;  // evaluation times per sub-step
   for (int64_t j = 0; j < c.substeps; ++j) {
-    const Eigen::Index dj = d0 + j * per;
+    const Index dj = d0 + j * per;
+    const Vec *a = &a1;
     if (j > 0) {
       friction(c, s.v, w.fs);
-      disturbance(c, dist, dj, w.ds);
-      w.a_sub = accel(dyn, s.theta, s.v, tau, w.fs, w.ds);
+      disturbance(c, s.dist, dj, w.ds);
+      a = &accel(s.dyn, s.theta, s.v, tau, w.fs, w.ds, w.u);
     }
     if (c.rk4) {
-      rk4_step(c, dyn, s, w.a_sub, tau, h, dist, dj, w);
+      rk4_step(s, *a, tau, h, dj);
     } else {
-      s.v += h * w.a_sub;
+      s.v += h * *a;
       s.theta += h * s.v;
     }
   }
 }
 
 // hold tau_arm over [t, t + T); w.a is the acceleration at t
-void advance(const Config &c, Dynamics &dyn, State &s, const CRefM &dist,
-             Eigen::Index d0, Work &w) {
-  integrate(c, dyn, s, w.a, w.tau_arm, c.h, dist, d0, w);
-}
+void advance(Arm &s, Index d0) { integrate(s, s.w.a, s.w.tau_arm, s.c.h, d0); }
 
 // jitter (Arm.advance, contract.late_segments): the command of instant k arrives late by
 // delta_k, so the period is two segments of substeps steps each: the previous torque
 // (w.before) over [t, t + delta_k), then tau_arm over [t + delta_k, t + T); the second
 // segment's disturbance rows follow the first's
-void advance_late(const Config &c, Dynamics &dyn, State &s, int64_t k, const CRefM &dist,
-                  Eigen::Index d0, Work &w) {
+void advance_late(Arm &s, int64_t k, Index d0) {
+  const Config &c = s.c;
+  Work &w = s.w;
   const double late = c.late[k];
   const double steps = static_cast<double>(c.substeps);
   const double h1 = late / steps, h2 = (c.T - late) / steps;
-  w.a_seg = accel(dyn, s.theta, s.v, w.before, w.f, w.d);  // f(v_k), d(t_k)
-  integrate(c, dyn, s, w.a_seg, w.before, h1, dist, d0, w);
-  const Eigen::Index second = d0 + (c.rk4 ? 3 : 1) * c.substeps;
+  w.a_seg = accel(s.dyn, s.theta, s.v, w.before, w.f, w.d, w.u);  // f(v_k), d(t_k)
+  integrate(s, w.a_seg, w.before, h1, d0);
+  const Index second = d0 + (c.rk4 ? 3 : 1) * c.substeps;
   friction(c, s.v, w.fs);
-  disturbance(c, dist, second, w.ds);
-  w.a_seg = accel(dyn, s.theta, s.v, w.tau_arm, w.fs, w.ds);
-  integrate(c, dyn, s, w.a_seg, w.tau_arm, h2, dist, second, w);
+  disturbance(c, s.dist, second, w.ds);
+  w.a_seg = accel(s.dyn, s.theta, s.v, w.tau_arm, w.fs, w.ds, w.u);
+  integrate(s, w.a_seg, w.tau_arm, h2, second);
 }
 
-// --------------------------------------------------------------------- one chunk
-// Instants k0 .. k0 + r - 1 (k0 = counters[0]); ref (r, 3nv), dist (r * per * substeps
-// (x 2 with jitter: two segments), nv) or empty, noise (r, m). Stops early at divergence
-// (counters[3] = 1) or after instant n (counters[3] = 2). Logs into block (rows, 10 nv),
-// times (rows,), dhat (rows, nv); the rate limit's instants into limited (n + 1, nv).
-void run_chunk(Dynamics &dyn, const Config &c, RefV theta, RefV v, RefV x, RefV tau_prev,
-               RefV q_prev, Counters counters, const CRefM &ref, const CRefM &dist,
-               const CRefM &noise, RefM block, RefV times, RefM dhat, RefV g_prev,
-               RefFlagsM limited) {
-  State s{theta, v, x, tau_prev, q_prev, counters, g_prev, limited};
-  const int n = static_cast<int>(theta.size());
-  Work w(n, static_cast<int>(x.size()), static_cast<int>(c.D.rows()));
-  const bool late = c.late.size() > 0;
-  const Eigen::Index per = (c.rk4 ? 3 : 1) * c.substeps * (late ? 2 : 1);
-  const Vec no_noise;
-  for (Eigen::Index i = 0; i < ref.rows(); ++i) {
-    const int64_t k = s.counters[0];
-    const double t = static_cast<double>(k) * c.T;
-    if (diverged(c, s.theta, s.v)) {  // 1.
-      s.counters[3] = 1;
-      return;
-    }
-    const auto ref_i = ref.row(i).transpose();
-    const CRefV noise_i = noise.cols() ? CRefV(noise.row(i).transpose()) : CRefV(no_noise);
-    measure(c, s, k == 0, noise_i, w);  // 2.
-    friction(c, s.v, w.f);
-    disturbance(c, dist, i * per, w.d);
-    drive_gravity(c, dyn, s, k == 0, w);
-    if (c.acceleration == 1) accelerometer(c, dyn, s, noise_i, w);
-    control(c, s, ref_i, w);  // 3.
-    if (c.acceleration == 2) ideal_loop(c, dyn, s, w);
-    if (saturate(c, w) && c.acceleration == 2) {  // 4.
-      if (s.counters[2] == 0) s.counters[4] = k;
-      s.counters[2] += 1;
-    }
-    drive(c, s, k, w);
-    commit(c, s, w);
-    arm_torque(c, w);
-    w.a = accel(dyn, s.theta, s.v, w.tau_arm, w.f, w.d);
-    if (k % c.log_every == 0) {
-      log_row(c, s, t, ref_i, w, s.counters[1], block, times, dhat);
-      s.counters[1] += 1;
-    }
-    s.counters[0] = k + 1;
-    if (k == c.n) {
-      s.counters[3] = 2;
-      return;
-    }
-    if (late) {  // held until the late command arrives: tau_{k-1} (+ g(q_k))
-      if (c.drive_gravity) {
-        w.before = s.tau_prev + w.g;
-      } else {
-        w.before = s.tau_prev;
-      }
-    }
-    s.tau_prev = w.tau_app;  // 5.
-    if (c.drive_gravity) s.g_prev = w.g;
-    if (late) {
-      advance_late(c, dyn, s, k, dist, i * per, w);
+// --------------------------------------------------------------------- one instant
+// Instant k = counters[0], row i of this chunk's inputs; false when the run stops there:
+// at divergence (counters[3] = 1, before the instant) or after instant n (counters[3] = 2).
+bool instant(Arm &s, Index i) {
+  const Config &c = s.c;
+  Work &w = s.w;
+  const int64_t k = s.counters[0];
+  if (diverged(c, s.theta, s.v)) {  // 1.
+    s.counters[3] = 1;
+    return false;
+  }
+  const double *noise = s.noise.cols() ? s.noise.row(i).data() : nullptr;
+  const Index d0 = i * s.evaluations();
+  measure(s, k == 0, noise);  // 2.
+  friction(c, s.v, w.f);
+  disturbance(c, s.dist, d0, w.d);
+  drive_gravity(s, k == 0);
+  if (c.acceleration == 1) accelerometer(s, noise);
+  control(s, i);  // 3.
+  if (c.acceleration == 2) ideal_loop(s);
+  if (saturate(c, w) && c.acceleration == 2) {  // 4.
+    if (s.counters[2] == 0) s.counters[4] = k;
+    s.counters[2] += 1;
+  }
+  drive(s, k);
+  commit(s);
+  arm_torque(c, w);
+  acceleration(s);
+  if (k % c.log_every == 0) log_row(s, static_cast<double>(k) * c.T, i);
+  s.counters[0] = k + 1;
+  if (k == c.n) {
+    s.counters[3] = 2;
+    return false;
+  }
+  if (c.late.size()) {  // held until the late command arrives: tau_{k-1} (+ g(q_k))
+    if (c.drive_gravity) {
+      w.before = s.tau_prev + w.g;
     } else {
-      advance(c, dyn, s, dist, i * per, w);
+      w.before = s.tau_prev;
     }
   }
+  s.tau_prev = w.tau_app;  // 5.
+  if (c.drive_gravity) s.g_prev = w.g;
+  if (c.late.size()) {
+    advance_late(s, k, d0);
+  } else {
+    advance(s, d0);
+  }
+  return true;
+}
+
+// the instants of rows 0 .. rows - 1 of the arm's inputs (from instant counters[0]), or
+// until the run stops
+void run_rows(Arm &s, int64_t rows) {
+  rows = std::min<int64_t>(rows, s.ref.rows());
+  for (Index i = 0; i < rows && s.counters[3] == 0; ++i)
+    if (!instant(s, i)) return;
+}
+
+// one arm's chunk (GIL released)
+void run_chunk(Arm &arm, int64_t rows) { run_rows(arm, rows); }
+
+// the arms of a batch, each over the same rows of its own inputs, on `threads` threads
+// (an arm at a time to whichever thread is free; GIL released). Each arm needs its own
+// Dynamics (its scratch Data): refused otherwise.
+void run_arms(const std::vector<Arm *> &arms, int64_t rows, int threads) {
+  for (size_t a = 0; a < arms.size(); ++a)
+    for (size_t b = a + 1; b < arms.size(); ++b)
+      if (&arms[a]->dyn == &arms[b]->dyn && threads > 1)
+        throw std::invalid_argument("run_arms: two arms share one Dynamics");
+  std::atomic<size_t> next{0};
+  std::exception_ptr error;
+  std::atomic<bool> failed{false};
+  auto work = [&]() {
+    try {
+      for (size_t b; (b = next++) < arms.size();) run_rows(*arms[b], rows);
+    } catch (...) {
+      if (!failed.exchange(true)) error = std::current_exception();
+    }
+  };
+  const size_t n_threads =
+      std::min<size_t>(static_cast<size_t>(std::max(threads, 1)), std::max<size_t>(arms.size(), 1));
+  std::vector<std::thread> pool;
+  for (size_t t = 1; t < n_threads; ++t) pool.emplace_back(work);
+  work();
+  for (auto &th : pool) th.join();
+  if (error) std::rethrow_exception(error);
 }
 
 NB_MODULE(_ext, m) {
@@ -532,12 +737,16 @@ NB_MODULE(_ext, m) {
            "the same model with its own scratch Data")
       .def_prop_ro("nq", [](const Dynamics &d) { return d.model.nq; })
       .def_prop_ro("nv", [](const Dynamics &d) { return d.model.nv; })
-      .def("aba", &Dynamics::aba, nb::arg("theta"), nb::arg("v"), nb::arg("tau"))
-      .def("mass", &Dynamics::mass, nb::arg("theta"))
-      .def("bias", &Dynamics::bias, nb::arg("theta"), nb::arg("v"))
-      .def("gravity", &Dynamics::gravity, nb::arg("theta"));
+      .def("aba", &Dynamics::aba, nb::arg("theta"), nb::arg("v"), nb::arg("tau"),
+           nb::rv_policy::copy, "ABA, LOCAL convention (as pin.aba)")
+      .def("forward", &Dynamics::forward, nb::arg("theta"), nb::arg("v"), nb::arg("tau"),
+           nb::rv_policy::copy, "the loop's ABA (WORLD convention)")
+      .def("mass", &Dynamics::mass, nb::arg("theta"), nb::rv_policy::copy)
+      .def("bias", &Dynamics::bias, nb::arg("theta"), nb::arg("v"), nb::rv_policy::copy)
+      .def("gravity", &Dynamics::gravity, nb::arg("theta"), nb::rv_policy::copy);
   nb::class_<Config>(m, "Config")
       .def(nb::init<>())
+      .def("prepare", &Config::prepare, "the law's products (after every field is set)")
       .def_rw("T", &Config::T).def_rw("h", &Config::h)
       .def_rw("q_bound", &Config::q_bound).def_rw("v_bound", &Config::v_bound)
       .def_rw("n", &Config::n).def_rw("substeps", &Config::substeps)
@@ -556,11 +765,23 @@ NB_MODULE(_ext, m) {
       .def_rw("resolution", &Config::resolution).def_rw("rate_step", &Config::rate_step)
       .def_rw("late", &Config::late).def_rw("missed", &Config::missed)
       .def_rw("drive_gravity", &Config::drive_gravity);
-  m.def("run_chunk", &run_chunk, nb::arg("dynamics"), nb::arg("config"), nb::arg("theta"),
-        nb::arg("v"), nb::arg("x"), nb::arg("tau_prev"), nb::arg("q_prev"),
-        nb::arg("counters"), nb::arg("ref"), nb::arg("dist"), nb::arg("noise"),
-        nb::arg("block"), nb::arg("times"), nb::arg("dhat"), nb::arg("g_prev"),
-        nb::arg("limited"),
+  nb::class_<Arm>(m, "Arm")
+      .def(nb::init<Dynamics &, const Config &, Arr, Arr, Arr, Arr, Arr, IArr, Arr, Arr, Arr,
+                    Arr, Arr, Arr, Arr, BArr>(),
+           // (noconvert: a copy would be written instead of Python's array)
+           nb::arg("dynamics"), nb::arg("config"), nb::arg("theta").noconvert(),
+           nb::arg("v").noconvert(), nb::arg("x").noconvert(), nb::arg("tau_prev").noconvert(),
+           nb::arg("q_prev").noconvert(), nb::arg("counters").noconvert(),
+           nb::arg("ref").noconvert(), nb::arg("dist").noconvert(),
+           nb::arg("noise").noconvert(), nb::arg("block").noconvert(),
+           nb::arg("times").noconvert(), nb::arg("dhat").noconvert(),
+           nb::arg("g_prev").noconvert(), nb::arg("limited").noconvert(),
+           nb::keep_alive<1, 2>(), nb::keep_alive<1, 3>(),
+           "One arm's run over arrays Python owns (see kernel.cpp).");
+  m.def("run_chunk", &run_chunk, nb::arg("arm"), nb::arg("rows"),
         nb::call_guard<nb::gil_scoped_release>(),
-        "Run up to ref.shape[0] instants of one arm in place (see kernel.cpp).");
+        "Run the instants of the arm's first `rows` input rows in place.");
+  m.def("run_arms", &run_arms, nb::arg("arms"), nb::arg("rows"), nb::arg("threads"),
+        nb::call_guard<nb::gil_scoped_release>(),
+        "Run every arm's first `rows` input rows in place, on `threads` threads.");
 }

@@ -3,12 +3,13 @@
 The contract of :mod:`tddob.loop.contract` for a controller with a one-arm
 :class:`~tddob.controllers.linear.LinearLaw`, run by ``kernel.cpp`` (one C++ function per
 step of the contract) on the Robot's own Pinocchio model, passed serialised (every change
-the toolkit made to it comes along). Python evaluates per chunk of ``CHUNK`` instants what
-is not the loop's own: the reference, the disturbance at every evaluation time of the
-chunk (each instant, each sub-step, each RK4 stage, each of a late period's two segments)
-and the sensor noise, drawn from the run's Generator exactly as
-:class:`~tddob.plant.SensorState` draws it (the same numbers for the same seed); the
-kernel releases the GIL while it runs a chunk. The plant's interface
+the toolkit made to it comes along). Python evaluates per kernel call of up to ``ROWS``
+instants (:class:`KernelArm`) what is not the loop's own: the reference, the disturbance
+at every evaluation time of the chunk (each instant, each sub-step, each RK4 stage, each of
+a late period's two segments) and the sensor noise, drawn from the run's Generator in the
+stream :class:`~tddob.plant.SensorState` draws (the same numbers for the same seed); the
+kernel releases the GIL while it runs a chunk. A batch (:func:`run_batch`) runs its arms'
+chunks in one call on C++ threads. The plant's interface
 (:class:`~tddob.plant.Interface`) comes from the run's :class:`~tddob.loop.contract.Arm`:
 its schedule (lateness, missed instants, drawn before the run by
 :func:`~tddob.loop.contract.interface_schedule`) is passed once, and the kernel writes the
@@ -42,13 +43,18 @@ from tddob.loop.contract import (
     warn_ideal_saturation,
 )
 from tddob.loop.fused import law_of
+from tddob.plant import SensorState
 
-__all__ = ["run_kernel", "unsupported", "dynamics", "CHUNK", "run_batch", "batch_unsupported"]
+__all__ = ["run_kernel", "unsupported", "dynamics", "ROWS", "run_batch", "batch_unsupported",
+           "KernelArm", "chunk_rows"]
 
 log = logging.getLogger("tddob.loop")
 
-#: instants per kernel call (the sensors' draw chunk: the same Generator calls as Python)
-CHUNK = 256
+#: instants per kernel call at most: a multiple of the sensors' draw chunk
+#: (SensorState.CHUNK), so each chunk's noise is one Generator call giving the same numbers
+ROWS = 4096
+#: a batch's input buffers (reference, noise, disturbance of every arm) stay under this
+BUFFER_BYTES = 32 << 20
 _ACCELERATION = {None: 0, "sensor": 1, "ideal": 2}
 #: the Plant attributes the kernel models (a plant with others runs on the Python loops)
 _KNOWN_PLANT = frozenset({"robot", "friction", "_friction_kernel", "tau_limit",
@@ -134,6 +140,7 @@ def _config(ext: Any, arm: Arm, law: Any, cfg: LoopConfig, G: Any, sensors: Any)
         c.resolution = empty if sensors.res is None else sensors.res
     _interface(c, arm)
     assert c.D.shape[1] == 6 * n
+    c.prepare()
     return c
 
 
@@ -170,6 +177,109 @@ def _eval_times(ts: np.ndarray, cfg: LoopConfig, late: np.ndarray | None = None
                            _segment_times(ts + late, h2[:, None], cfg)), axis=1).ravel()
 
 
+def evaluations(cfg: LoopConfig, arm: Arm) -> int:
+    """The disturbance's evaluation times per instant (:func:`_eval_times`)."""
+    return cfg.substeps * (3 if cfg.integrator == "rk4" else 1) * (
+        1 if arm.late is None else 2)
+
+
+def chunk_rows(cfg: LoopConfig, width: int, arms: int = 1) -> int:
+    """Instants per kernel call: ``ROWS``, fewer for a batch whose input buffers (``arms``
+    x rows x ``width`` floats) would pass ``BUFFER_BYTES``, never more than the run needs;
+    a multiple of the sensors' draw chunk (SensorState.CHUNK)."""
+    per = SensorState.CHUNK
+    fit = BUFFER_BYTES // max(1, 8 * width * arms) // per * per
+    need = -(-(cfg.n + 1) // per) * per
+    return max(per, min(ROWS, fit, need))
+
+
+class KernelArm:
+    """One arm's run on the kernel: the numpy arrays it reads and writes (state, inputs,
+    log), its ``ext.Arm`` view of them, and :meth:`fill`, which evaluates a chunk's inputs:
+    the reference, the disturbance at every evaluation time and the sensor noise, drawn
+    from the run's Generator in the stream :class:`~tddob.plant.SensorState` draws (one
+    call of several of its 256-row chunks gives the same numbers as those calls)."""
+
+    def __init__(self, ext: Any, dyn: Any, arm: Arm, plant: Any, controller: Any, law: Any,
+                 reference: Any, cfg: LoopConfig, theta0: np.ndarray, v_init: np.ndarray,
+                 G: Any, rng: np.random.Generator, rows: int | None = None,
+                 ref: np.ndarray | None = None) -> None:
+        n = arm.nv
+        controller.reset(theta0.copy(), v_init.copy())
+        sensors = plant.start_sensors(cfg.T, rng, law.acceleration == "sensor")
+        self.cfg, self.arm, self.reference, self.rng = cfg, arm, reference, rng
+        self.config = _config(ext, arm, law, cfg, G, sensors)
+        self.theta, self.v = theta0.astype(float).copy(), v_init.astype(float).copy()
+        self.x = np.ascontiguousarray(law.initial_state(theta0, v_init), dtype=float)
+        self.tau_prev, self.q_prev, self.g_prev = np.zeros(n), np.zeros(n), np.zeros(n)
+        # the rate limit's instants, written by the kernel into the Arm's (its report's) array
+        self.limited = (np.zeros((0, 0), dtype=np.uint8) if arm.limited is None
+                        else arm.limited.view(np.uint8))
+        self.counters = np.zeros(5, dtype=np.int64)
+        self.log = Log(cfg.n_rows, n, d_hat=law.has_estimate)
+        self.log.seen[()] = law.has_estimate
+        block = self.log.block.reshape(cfg.n_rows, -1)
+        dhat = self.log.d_hat if self.log.d_hat is not None else np.zeros((1, n))  # unused
+        self.std = np.zeros(0) if sensors is None else sensors._std
+        per = evaluations(cfg, arm)
+        if rows is None:
+            rows = chunk_rows(cfg, 3 * n + self.std.size + (per * n if arm.dist is not None else 0))
+        self.rows = rows
+        # ref: the buffer of another arm following the same Reference object (a batch's)
+        self.ref = np.zeros((rows, 3 * n)) if ref is None else ref
+        self.noise = np.zeros((rows, self.std.size))
+        self.dist = np.zeros((rows * per if arm.dist is not None else 0, n))
+        self.kernel = ext.Arm(dyn, self.config, self.theta, self.v, self.x, self.tau_prev,
+                              self.q_prev, self.counters, self.ref, self.dist, self.noise,
+                              block, self.log.t, dhat, self.g_prev, self.limited)
+
+    @property
+    def running(self) -> bool:
+        return bool(self.counters[3] == 0)
+
+    @property
+    def k(self) -> int:
+        """The next instant."""
+        return int(self.counters[0])
+
+    def fill(self, fills_ref: bool = True) -> int:
+        """This chunk's inputs from the next instant on; returns its instants.
+        ``fills_ref``: False when another arm fills the reference buffer they share."""
+        cfg = self.cfg
+        k0 = self.k
+        r = min(self.rows, cfg.n + 1 - k0)
+        ts = np.arange(k0, k0 + r) * cfg.T
+        if fills_ref:
+            self.ref[:r] = np.concatenate(self.reference.evaluate(ts), axis=1)
+        if self.arm.dist is not None:
+            dist = self.arm.dist
+            late = None if self.arm.late is None else self.arm.late[k0:k0 + r]
+            for i, t in enumerate(_eval_times(ts, cfg, late).tolist()):
+                dist(t, self.dist[i])
+        if self.std.size:  # as SensorState._next_instant: whole 256-row chunks per draw
+            per = SensorState.CHUNK
+            drawn = self.noise[:-(-r // per) * per]
+            self.rng.standard_normal(out=drawn)
+            drawn *= self.std
+        return r
+
+    def outcome(self) -> tuple[Log, dict[str, Any]]:
+        """The log and the outcome (as :func:`~tddob.loop.reference.run_reference`)."""
+        cfg, counters = self.cfg, self.counters
+        self.log.rows = int(counters[1])
+        out: dict[str, Any] = {"diverged_at": None, "message": "completed",
+                               "saturated": int(counters[2]), "steps_done": cfg.n}
+        if counters[2]:
+            warn_ideal_saturation(int(counters[4]) * cfg.T)
+        if counters[3] == 1:
+            k = int(counters[0])
+            t = k * cfg.T
+            bad = divergence(self.theta, self.v, cfg.q_bound, cfg.v_bound)
+            out.update(diverged_at=t, steps_done=k,
+                       message=f"diverged at t = {t:.6g} s (step {k}): {bad}")
+        return self.log, out
+
+
 def run_kernel(arm: Arm, plant: Any, controller: Any, law: Any, reference: Any,
                cfg: LoopConfig, theta0: np.ndarray, v_init: np.ndarray, G: Any,
                rng: np.random.Generator, robot_name: str,
@@ -179,59 +289,18 @@ def run_kernel(arm: Arm, plant: Any, controller: Any, law: Any, reference: Any,
     ext, why = _ext()
     if ext is None:
         raise RuntimeError(why)
-    n = arm.nv
-    controller.reset(theta0.copy(), v_init.copy())
-    sensors = plant.start_sensors(cfg.T, rng, law.acceleration == "sensor")
-    c = _config(ext, arm, law, cfg, G, sensors)
     dyn = dynamics(plant.robot, cached=True) if dyn is None else dyn
-    theta, v = theta0.astype(float).copy(), v_init.astype(float).copy()
-    x = np.ascontiguousarray(law.initial_state(theta0, v_init), dtype=float)
-    tau_prev, q_prev, g_prev = np.zeros(n), np.zeros(n), np.zeros(n)
-    # the rate limit's instants, written by the kernel into the Arm's (its report's) array
-    limited = (np.zeros((0, 0), dtype=np.uint8) if arm.limited is None
-               else arm.limited.view(np.uint8))
-    counters = np.zeros(5, dtype=np.int64)
-    logbook = Log(cfg.n_rows, n, d_hat=law.has_estimate)
-    logbook.seen[()] = law.has_estimate
-    block = logbook.block.reshape(cfg.n_rows, -1)
-    dhat = logbook.d_hat if logbook.d_hat is not None else np.zeros((1, n))  # (unused)
-    std = np.zeros(0) if sensors is None else sensors._std
-    noise = np.zeros((CHUNK, std.size))
-    no_dist = np.zeros((0, n))
+    run = KernelArm(ext, dyn, arm, plant, controller, law, reference, cfg, theta0, v_init,
+                    G, rng)
     bar = progress_bar(cfg, f"simulate {robot_name}")
-    while counters[3] == 0:
-        k0 = int(counters[0])
-        r = min(CHUNK, cfg.n + 1 - k0)
-        ts = np.arange(k0, k0 + r) * cfg.T
-        qd, vd, ad = reference.evaluate(ts)
-        ref = np.concatenate((qd, vd, ad), axis=1)
-        dist = no_dist
-        if arm.dist is not None:
-            times = _eval_times(ts, cfg, None if arm.late is None else arm.late[k0:k0 + r])
-            dist = np.empty((times.size, n))
-            for i, t in enumerate(times.tolist()):
-                arm.dist(t, dist[i])
-        if std.size:  # as SensorState._next_instant: a full chunk of rows per draw
-            rng.standard_normal(out=noise)
-            noise *= std
-        ext.run_chunk(dyn, c, theta, v, x, tau_prev, q_prev, counters, ref, dist,
-                      noise[:r], block, logbook.t, dhat, g_prev, limited)
+    while run.running:
+        k0 = run.k
+        ext.run_chunk(run.kernel, run.fill())
         if bar is not None:
-            bar.update(int(counters[0]) - k0)
+            bar.update(run.k - k0)
     if bar is not None:
         bar.close()
-    logbook.rows = int(counters[1])
-    out: dict[str, Any] = {"diverged_at": None, "message": "completed",
-                           "saturated": int(counters[2]), "steps_done": cfg.n}
-    if counters[2]:
-        warn_ideal_saturation(int(counters[4]) * cfg.T)
-    if counters[3] == 1:
-        k = int(counters[0])
-        t = k * cfg.T
-        bad = divergence(theta, v, cfg.q_bound, cfg.v_bound)
-        out.update(diverged_at=t, steps_done=k,
-                   message=f"diverged at t = {t:.6g} s (step {k}): {bad}")
-    return logbook, out
+    return run.outcome()
 
 
 def batch_unsupported(s: Any) -> str:
@@ -247,35 +316,49 @@ def batch_unsupported(s: Any) -> str:
 
 
 def run_batch(s: Any) -> tuple[list[tuple[Log, dict[str, Any], Arm]], float]:
-    """B arms, each the single-arm kernel run with its own seed (so ``simulate(...,
-    seed=that)`` repeats an arm alone), on ``s.threads`` threads (the kernel releases the
-    GIL). ``s`` is :func:`~tddob.loop.batched.simulate_batch`'s validated setup; returns
-    each arm's (log, outcome, Arm) and the wall time of the runs."""
-    from concurrent.futures import ThreadPoolExecutor
-
+    """B arms on the kernel, each with its own seed (so ``simulate(..., seed=that)``
+    repeats an arm alone), law, plant, model copy and state, chunk by chunk: Python fills
+    every running arm's inputs, then one ``run_arms`` call runs them on ``s.threads``
+    threads (GIL released). ``s`` is :func:`~tddob.loop.batched.simulate_batch`'s
+    validated setup; returns each arm's (log, outcome, Arm) and the wall time."""
+    ext, why = _ext()
+    if ext is None:
+        raise RuntimeError(why)
     cfg = s.cfg
     base: dict[int, Any] = {}  # one Dynamics per model object, copied per arm (own Data)
-    dyns = []
-    for plant in s.plist:
+    wall = time.perf_counter()
+    arms = [Arm(plant, cfg, s.seeds[b]) for b, plant in enumerate(s.plist)]
+    width = 6 * s.nv + max(evaluations(cfg, a) * s.nv if a.dist is not None else 0
+                           for a in arms)
+    rows = chunk_rows(cfg, width, s.nB)
+    runs: list[KernelArm] = []
+    refs: dict[int, np.ndarray] = {}  # arms following one Reference object share its buffer
+    for b, plant in enumerate(s.plist):
         key = id(plant.robot.model)
         if key not in base:
             base[key] = dynamics(plant.robot, cached=True)
-        dyns.append(base[key].copy())
-
-    def one(b: int) -> tuple[Log, dict[str, Any], Arm]:
-        plant, ctrl = s.plist[b], s.clist[b]
-        arm = Arm(plant, cfg, s.seeds[b])
+        ctrl = s.clist[b]
         G = None if s.G is None else (s.G[b] if s.G.ndim == 3 else s.G)
-        logbook, out = run_kernel(arm, plant, ctrl, law_of(ctrl), s.rlist[b], cfg,
-                                  s.theta0[b], s.v_init[b], G,
-                                  np.random.default_rng(s.seeds[b]), plant.robot.name,
-                                  dyn=dyns[b])
-        return logbook, out, arm
-
-    wall = time.perf_counter()
-    if s.threads == 1:
-        runs = [one(b) for b in range(s.nB)]
-    else:
-        with ThreadPoolExecutor(max_workers=s.threads) as pool:
-            runs = list(pool.map(one, range(s.nB)))
-    return runs, time.perf_counter() - wall
+        run = KernelArm(ext, base[key].copy(), arms[b], plant, ctrl, law_of(ctrl), s.rlist[b],
+                        cfg, s.theta0[b], s.v_init[b], G, np.random.default_rng(s.seeds[b]),
+                        rows, ref=refs.get(id(s.rlist[b])))
+        refs.setdefault(id(s.rlist[b]), run.ref)
+        runs.append(run)
+    bar = progress_bar(cfg, f"simulate_batch {s.robot.name} x{s.nB}")
+    while True:
+        live = [run for run in runs if run.running]  # in step: each at the same instant
+        if not live:
+            break
+        k0 = live[0].k
+        # every sharing arm's buffer is filled by its first arm, which may have stopped
+        fillers = {id(run.reference): run for run in reversed(live)}
+        r = 0
+        for run in live:
+            r = run.fill(fills_ref=fillers[id(run.reference)] is run)
+        ext.run_arms([run.kernel for run in live], r, s.threads)
+        if bar is not None:
+            bar.update(max(run.k for run in live) - k0)
+    if bar is not None:
+        bar.close()
+    wall = time.perf_counter() - wall
+    return [(*run.outcome(), arm) for run, arm in zip(runs, arms, strict=True)], wall
