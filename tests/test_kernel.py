@@ -122,7 +122,7 @@ def test_kernel_runs_a_registered_law(two_link: Robot) -> None:
 @pytest.mark.parametrize("name", [*robot_names(), "mimic", "panda with mimic fingers"])
 def test_kernel_model_is_the_robots_own(name: str) -> None:
     """M(q), h(q, v), g(q) and ABA (CRBA and a solve with a mimic joint) of the
-    serialised model equal Python's to 1e-14."""
+    serialised model equal Python's to 1e-14 (the loop's WORLD-convention ABA to 1e-12)."""
     import pinocchio as pin
 
     from tddob.model.load import load_robot
@@ -147,6 +147,10 @@ def test_kernel_model_is_the_robots_own(name: str) -> None:
                           (dyn.aba(theta, v, tau), fd(model, data, q, v, tau))):
             scale = max(1.0, float(np.abs(want).max()))
             np.testing.assert_allclose(got, want, rtol=0, atol=1e-14 * scale)
+        # the loop's ABA (WORLD convention): the same accelerations to rounding
+        want = fd(model, data, q, v, tau)
+        np.testing.assert_allclose(dyn.forward(theta, v, tau), want, rtol=0,
+                                   atol=1e-12 * max(1.0, float(np.abs(want).max())))
 
 
 def test_loop_kernel_refused_and_auto_falls_back(two_link: Robot,
