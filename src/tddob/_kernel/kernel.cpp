@@ -176,10 +176,11 @@ struct Product {
     for (Index k = 0; k < M.cols(); ++k) M.col(k) = full.col(cols[k]);
   }
 
-  // out = M z; zc: scratch of cols.size()
+  // out = M z; zc: scratch of at least cols.size()
   void apply(const Vec &z, Vec &zc, Vec &out) const {
-    for (Index k = 0; k < M.cols(); ++k) zc[k] = z[cols[k]];
-    out.noalias() = M * zc;
+    const Index k = M.cols();
+    for (Index j = 0; j < k; ++j) zc[j] = z[cols[j]];
+    out.noalias() = M * zc.head(k);
   }
 };
 
