@@ -220,3 +220,24 @@ def test_a_chatter_far_below_the_runs_error_is_settling_not_oscillating():
     e[:100] = 1e-7  # the same chatter after a small move is an oscillation
     assert envelope_verdict(t, _col(e), _col(np.gradient(e, T)), start=t.size // 2
                             ).kind == "oscillating"
+
+
+def test_a_remembered_prediction_is_asked_by_content_and_handed_out_as_a_copy():
+    """tddob.judgment.prediction.predict remembers its answer per model, spec, plant, q and
+    law: the same question gets an equal answer that the caller may change without changing
+    the next one; a spec that differs in one number of M̂ is analysed anew."""
+    from tddob.judgment.prediction import predict
+
+    res = _readme_run(10.0)
+    md = res.metadata
+    q = md["verdict"]["predicted"]["q"]
+    a = predict(tddob.Robot.from_name("two_link"), md["controller"], md["plant"], q)[0]
+    robot = tddob.Robot.from_name("two_link")
+    first = predict(robot, md["controller"], md["plant"], q)[0]
+    again = predict(robot, md["controller"], md["plant"], q)[0]
+    assert first == again == a and first is not again
+    again["rho"] = -1.0
+    again["q"][0] = 99.0  # a nested list: the copy is deep
+    assert predict(robot, md["controller"], md["plant"], q)[0] == first
+    other = {**md["controller"], "Mhat": [[2 * x for x in row] for row in md["controller"]["Mhat"]]}
+    assert predict(robot, other, md["plant"], q)[0]["rho"] != first["rho"]

@@ -81,22 +81,51 @@ def remembered(what: str, robot: Robot, controller: dict[str, Any], plant: dict[
     """``compute()``, remembered for the same model object, spec, plant, q, law content
     (or controller object, for a controller without a LinearLaw) and ``extra``; each call
     gets its own copy. ``what`` names the answer (a prediction, a noise floor)."""
-    import copy
-
     law = getattr(controller_object, "law", None)
     fingerprint = getattr(law, "fingerprint", None)
-    key = (what, id(robot.model), repr(controller), repr(plant),
+    key = (what, id(robot.model), _content(controller), _content(plant),
            np.asarray(q, dtype=float).tobytes(),
            fingerprint() if callable(fingerprint) else id(controller_object), extra)
     hit = _PREDICTIONS.get(key)
     if hit is not None and hit[0] is robot.model and (callable(fingerprint)
                                                       or hit[1] is controller_object):
-        return copy.deepcopy(hit[2])
+        return _copy(hit[2])
     answer = compute()
     if len(_PREDICTIONS) >= _PREDICTIONS_MAX:
         _PREDICTIONS.pop(next(iter(_PREDICTIONS)))
-    _PREDICTIONS[key] = (robot.model, controller_object, copy.deepcopy(answer))
+    _PREDICTIONS[key] = (robot.model, controller_object, _copy(answer))
     return answer
+
+
+def _content(d: dict[str, Any]) -> Any:
+    """A key that is equal only for equal content: the pickle of a metadata dict (a tenth of
+    its repr's cost: floats are written as bytes, not as text), else its repr."""
+    import pickle
+
+    try:
+        return pickle.dumps(d, protocol=5)
+    except Exception:  # noqa: BLE001 - a value pickle cannot write: the repr says it
+        return repr(d)
+
+
+def _copy(x: Any) -> Any:
+    """A deep copy of an answer: its dicts, lists, tuples and arrays anew, numbers and
+    strings shared (immutable); anything else by copy.deepcopy (a fifth of its cost on a
+    prediction's nested dicts of floats)."""
+    tp = type(x)
+    if tp is float or tp is str or tp is int or tp is bool or x is None:
+        return x
+    if tp is dict:
+        return {k: _copy(v) for k, v in x.items()}
+    if tp is list:
+        return [_copy(v) for v in x]
+    if tp is tuple:
+        return tuple(_copy(v) for v in x)
+    if tp is np.ndarray:
+        return x.copy()
+    import copy
+
+    return copy.deepcopy(x)
 
 
 def predict(robot: Robot, controller: dict[str, Any], plant: dict[str, Any],

@@ -45,7 +45,7 @@ def assess(arrays: dict[str, np.ndarray], robot: Any, plant: Any, reference: Any
     metadata["velocity_limit"] = velocity_violations(arrays["t"], arrays["v"],
                                                      facts["velocity_limits"], names)
     lo, hi = facts["position_limits"]
-    metadata["position_limit"] = position_violations(arrays["t"], arrays["theta"], lo, hi,
+    metadata["position_limit"] = position_violations(arrays["t"], _theta(arrays), lo, hi,
                                                      names)
     for key in ("velocity_limit", "position_limit"):
         if diverged_at is None and metadata[key]["exceeded"]:
@@ -53,6 +53,13 @@ def assess(arrays: dict[str, np.ndarray], robot: Any, plant: Any, reference: Any
     if (diverged_at is not None or kind in _FAILING) and verdict.get("cause") != "integrator":
         message = _explain(message, arrays, robot, metadata, controller)
     return message
+
+
+def _theta(arrays: dict[str, np.ndarray]) -> np.ndarray:
+    """The logged theta, as finish's contiguous copy q where that is theta itself (nq = nv:
+    the same numbers; the log's own column is a strided view, 4x slower to read)."""
+    theta, q = arrays["theta"], arrays.get("q")
+    return q if q is not None and q.shape == theta.shape else theta
 
 
 def misbehaves(metadata: dict[str, Any]) -> bool:
@@ -153,7 +160,7 @@ def _verdict(arrays: dict[str, np.ndarray], robot: Any, plant: Any, reference: A
 
     ref = new_sample(robot.nv)
     reference.sample(metadata["n_steps"] * metadata["T"], ref)
-    v = run_verdict(arrays["t"], arrays["q_ref"] - arrays["theta"],
+    v = run_verdict(arrays["t"], arrays["q_ref"] - _theta(arrays),
                     arrays["v_ref"] - arrays["v"], arrays["v_ref"],
                     arrays["a_ref"], diverged=diverged_at is not None,
                     plant=metadata["plant"], robot=robot, controller=metadata["controller"],
