@@ -111,8 +111,12 @@ def _piece_variation(tau: np.ndarray, edges: np.ndarray) -> np.ndarray:
     """Per piece: max |tau - the piece's mean| over its rows and joints (0 for an empty one)."""
     counts = np.diff(edges)
     if counts.size and counts.min() > 0:
-        means = np.add.reduceat(tau, edges[:-1], axis=0) / counts[:, None]
-        dev = np.abs(tau - np.repeat(means, counts, axis=0))
-        return np.maximum.reduceat(dev, edges[:-1], axis=0).max(axis=1)
+        # max |tau - m| over a piece is max(max tau - m, m - min tau) exactly (a rounded
+        # difference is monotone in tau): three reductions, no deviation array
+        starts = edges[:-1]
+        means = np.add.reduceat(tau, starts, axis=0) / counts[:, None]
+        above = np.maximum.reduceat(tau, starts, axis=0) - means
+        below = means - np.minimum.reduceat(tau, starts, axis=0)
+        return np.maximum(above, below).max(axis=1)
     return np.array([np.abs(tau[a:b] - tau[a:b].mean(axis=0)).max() if b > a else 0.0
                      for a, b in zip(edges[:-1], edges[1:], strict=True)])

@@ -662,10 +662,11 @@ class _Batch:
         self.rows[self.active] = lb.rows
         versions = package_versions()
         specs = [spec_dict(c) for c in s.clist]
+        common = cfg.metadata()  # shared by the arms (each Result copies its metadata)
         out = []
         for b in range(s.nB):
             rb = int(self.rows[b])
-            run = {**cfg.metadata(), "step": s.step, "seed": s.seeds[b],
+            run = {**common, "step": s.step, "seed": s.seeds[b],
                    "q0": s.theta0[b].tolist(),
                    "v0": s.v_init[b].tolist(),
                    "batch": {"index": b, "size": s.nB, "threads": s.threads}}
@@ -690,10 +691,11 @@ def _kernel_batch(s: _Setup) -> BatchResult:
     runs, wall = run_batch(s)
     cfg = s.cfg
     versions = package_versions()
+    common = cfg.metadata()  # what every arm's metadata shares (each arm gets its own copy)
     results = []
     with one_blas_thread():
         for b, (logbook, out, arm) in enumerate(runs):
-            run = {**cfg.metadata(), "step": s.step, "seed": s.seeds[b],
+            run = {**common, "step": s.step, "seed": s.seeds[b],
                    "q0": s.theta0[b].tolist(), "v0": s.v_init[b].tolist(),
                    "batch": {"index": b, "size": s.nB, "threads": s.threads}}
             instants = cfg.n + 1 if out["diverged_at"] is None else out["steps_done"]
