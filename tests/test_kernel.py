@@ -393,25 +393,28 @@ def test_kernel_chunks_draw_the_noise_as_the_sensors_do(two_link: Robot,
 
 @needs_kernel
 @pytest.mark.parametrize("threads", [1, 2])
-def test_kernel_batch_shared_reference_and_a_diverging_arm(two_link: Robot,
-                                                           threads: int) -> None:
-    """Arms following one Reference object share its buffer; an arm that diverges stops
-    while the others run on: each is simulate() of that arm alone with its seed, bit for
-    bit, and the arms that hold equal the reference loop."""
+def test_kernel_batch_shared_reference_and_a_diverging_arm(
+        two_link: Robot, threads: int, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Arms following equal references (one object, or an equal copy) share one buffer,
+    filled by the first arm still running; an arm that diverges stops while the others run
+    on: each is simulate() of that arm alone with its seed, bit for bit, and the arms that
+    hold equal the reference loop."""
+    monkeypatch.setattr(kernel_loop, "ROWS", 256)  # three kernel calls
     plant = Plant(two_link, **PLANTS["quantised_noisy+stribeck"], tau_limit=None)
-    gains = [(100.0, 20.0), (4e6, 1e4), (100.0, 20.0)]  # the middle arm diverges
+    gains = [(4e6, 1e4), (100.0, 20.0), (100.0, 20.0)]  # the first arm diverges
 
     def make(b: int) -> Any:
         return build("stddob", nv=2, Mhat=MHAT, T=T, Kp=gains[b][0], Kd=gains[b][1], K=1.0)
 
     ref = Quintic(Q0, QF, 0.2)
+    refs = [ref, Quintic(Q0, QF, 0.2), ref]
     kw = dict(duration=0.6, q0=Q0, check_reference="ignore", substeps=1, v_bound=50.0)
-    br = simulate_batch(plant, [make(b) for b in range(3)], ref, T=T, seeds=[4, 5, 6],
+    br = simulate_batch(plant, [make(b) for b in range(3)], refs, T=T, seeds=[4, 5, 6],
                         threads=threads, **kw)
-    assert br[1].diverged_at is not None and br[0].diverged_at is None
+    assert br[0].diverged_at < 0.25 and br[1].diverged_at is None  # in the first call
     for b in range(3):
         assert br[b].metadata["loop"] == "kernel"
         assert_same(br[b], simulate(plant, make(b), ref, seed=4 + b, loop="kernel", **kw), 0.0)
-        if b != 1:  # (the diverging loop amplifies rounding by its gain every instant)
+        if b != 0:  # (the diverging loop amplifies rounding by its gain every instant)
             assert_same(br[b], simulate(plant, make(b), ref, seed=4 + b, loop="reference",
                                         **kw))

@@ -412,7 +412,7 @@ class SensorState:
 
     __slots__ = ("spec", "rng", "T", "pos_std", "vel_std", "acc_std", "res", "diff",
                  "q_prev", "noisy_pos", "noisy_vel", "noisy_acc", "_draws", "_std", "_noise",
-                 "_i", "_cur")
+                 "_i", "_cur", "_blocks")
 
     def __init__(self, spec: Sensors, nv: int, T: float, rng: np.random.Generator,
                  accelerometer: bool = False) -> None:
@@ -434,15 +434,24 @@ class SensorState:
             ("pos", self.pos_std, self.noisy_pos), ("vel", self.vel_std, self.noisy_vel),
             ("acc", self.acc_std, self.noisy_acc)) if on]
         self._std = np.concatenate([std for _, std in blocks]) if blocks else np.zeros(0)
-        self._draws = np.zeros((self.CHUNK, self._std.size))
-        # per block, one view per row of the chunk (refilled in place): no slicing per read
-        self._noise = {name: [self._draws[r, i * nv:(i + 1) * nv] for r in range(self.CHUNK)]
-                       for i, (name, _) in enumerate(blocks)}
+        self._blocks = [name for name, _ in blocks]
+        self._draws = np.zeros((0, self._std.size))  # (the first read makes the buffers:
+        self._noise: dict[str, list[np.ndarray]] = {}  # the kernel reads none of them)
         self._i = self.CHUNK  # the first read draws a chunk
         self._cur = 0
 
+    def _buffers(self) -> None:
+        """The chunk's draws and, per block, one view per row (refilled in place: no
+        slicing per read)."""
+        nv = self.q_prev.size
+        self._draws = np.zeros((self.CHUNK, self._std.size))
+        self._noise = {name: [self._draws[r, i * nv:(i + 1) * nv] for r in range(self.CHUNK)]
+                       for i, name in enumerate(self._blocks)}
+
     def _next_instant(self) -> int:
         if self._i == self.CHUNK:
+            if not len(self._draws):
+                self._buffers()
             if self._std.size:
                 self.rng.standard_normal(out=self._draws)
                 self._draws *= self._std

@@ -78,14 +78,23 @@ _CHECKED: dict[Any, tuple[str, ...]] = {}
 _CHECKED_MAX = 64
 
 
-def _check_key(ref: Reference, robot: Robot, horizon: float, n: int) -> Any:
-    """The cache key of a check, or None for a reference class not defined here (whose
-    to_dict need not say everything it is). Built-in references are frozen and say all
-    of their parameters in to_dict; the limits are the model's own arrays."""
+def content_key(ref: Reference) -> Any:
+    """What a reference is, as a key (equal for references that give the same samples), or
+    None for a reference class not defined here (whose to_dict need not say everything it
+    is). Built-in references are frozen and say all of their parameters in to_dict."""
     if type(ref).__module__ != __name__:
         return None
+    return (type(ref), repr(ref.to_dict()))
+
+
+def _check_key(ref: Reference, robot: Robot, horizon: float, n: int) -> Any:
+    """The cache key of a check, or None for a reference class not defined here; the
+    limits are the model's own arrays."""
+    content = content_key(ref)
+    if content is None:
+        return None
     m = robot.model
-    return (type(ref), repr(ref.to_dict()), robot.name, m.nq, tuple(robot.joint_names),
+    return (*content, robot.name, m.nq, tuple(robot.joint_names),
             m.lowerPositionLimit.tobytes(), m.upperPositionLimit.tobytes(),
             m.velocityLimit.tobytes(), float(horizon), n)
 

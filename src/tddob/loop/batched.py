@@ -687,8 +687,11 @@ class _Batch:
 
 
 def _kernel_batch(s: _Setup) -> BatchResult:
-    """The batch on the compiled kernel (:func:`tddob.loop.kernel.run_batch`)."""
-    runs, wall = run_batch(s)
+    """The batch on the compiled kernel (:func:`tddob.loop.kernel.run_batch`). BLAS on
+    one thread for the runs too: an OpenBLAS thread woken by an earlier analysis spins on
+    a core that the kernel's threads need."""
+    with one_blas_thread():
+        runs, wall = run_batch(s)
     cfg = s.cfg
     versions = package_versions()
     common = cfg.metadata()  # what every arm's metadata shares (each arm gets its own copy)

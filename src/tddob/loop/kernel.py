@@ -44,6 +44,7 @@ from tddob.loop.contract import (
 )
 from tddob.loop.fused import law_of
 from tddob.plant import SensorState
+from tddob.references import content_key
 
 __all__ = ["run_kernel", "unsupported", "dynamics", "ROWS", "run_batch", "batch_unsupported",
            "KernelArm", "chunk_rows"]
@@ -315,6 +316,13 @@ def batch_unsupported(s: Any) -> str:
     return ""
 
 
+def _ref_key(reference: Any) -> Any:
+    """Arms whose references give the same samples share one buffer: the toolkit's own
+    references by their content, any other by identity."""
+    key = content_key(reference)
+    return ("object", id(reference)) if key is None else key
+
+
 def run_batch(s: Any) -> tuple[list[tuple[Log, dict[str, Any], Arm]], float]:
     """B arms on the kernel, each with its own seed (so ``simulate(..., seed=that)``
     repeats an arm alone), law, plant, model copy and state, chunk by chunk: Python fills
@@ -332,7 +340,8 @@ def run_batch(s: Any) -> tuple[list[tuple[Log, dict[str, Any], Arm]], float]:
                            for a in arms)
     rows = chunk_rows(cfg, width, s.nB)
     runs: list[KernelArm] = []
-    refs: dict[int, np.ndarray] = {}  # arms following one Reference object share its buffer
+    refs: dict[Any, np.ndarray] = {}  # arms following equal references share one buffer
+    keys = [_ref_key(ref) for ref in s.rlist]
     for b, plant in enumerate(s.plist):
         key = id(plant.robot.model)
         if key not in base:
@@ -341,23 +350,23 @@ def run_batch(s: Any) -> tuple[list[tuple[Log, dict[str, Any], Arm]], float]:
         G = None if s.G is None else (s.G[b] if s.G.ndim == 3 else s.G)
         run = KernelArm(ext, base[key].copy(), arms[b], plant, ctrl, law_of(ctrl), s.rlist[b],
                         cfg, s.theta0[b], s.v_init[b], G, np.random.default_rng(s.seeds[b]),
-                        rows, ref=refs.get(id(s.rlist[b])))
-        refs.setdefault(id(s.rlist[b]), run.ref)
+                        rows, ref=refs.get(keys[b]))
+        refs.setdefault(keys[b], run.ref)
         runs.append(run)
     bar = progress_bar(cfg, f"simulate_batch {s.robot.name} x{s.nB}")
     while True:
-        live = [run for run in runs if run.running]  # in step: each at the same instant
+        live = [b for b, run in enumerate(runs) if run.running]  # in step: one instant
         if not live:
             break
-        k0 = live[0].k
-        # every sharing arm's buffer is filled by its first arm, which may have stopped
-        fillers = {id(run.reference): run for run in reversed(live)}
+        k0 = runs[live[0]].k
+        # a shared buffer is filled by its first running arm (the first may have stopped)
+        fillers = {keys[b]: b for b in reversed(live)}
         r = 0
-        for run in live:
-            r = run.fill(fills_ref=fillers[id(run.reference)] is run)
-        ext.run_arms([run.kernel for run in live], r, s.threads)
+        for b in live:
+            r = runs[b].fill(fills_ref=fillers[keys[b]] == b)
+        ext.run_arms([runs[b].kernel for b in live], r, s.threads)
         if bar is not None:
-            bar.update(max(run.k for run in live) - k0)
+            bar.update(max(runs[b].k for b in live) - k0)
     if bar is not None:
         bar.close()
     wall = time.perf_counter() - wall
