@@ -9,7 +9,7 @@ seed); :func:`configure` builds it from the keyword arguments of :func:`tddob.si
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass, fields
 from typing import Any
 
 import numpy as np
@@ -57,8 +57,9 @@ class LoopConfig:
         return self.n // self.log_every + 1
 
     def metadata(self) -> dict[str, Any]:
-        d = asdict(self)
-        d.pop("progress")
+        """The settings as metadata (``n`` as ``n_steps``; progress left out). Every field
+        is a scalar: read as it is (asdict's deep copy cost more than the rest)."""
+        d = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "progress"}
         d["n_steps"] = d.pop("n")
         return d
 
