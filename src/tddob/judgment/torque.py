@@ -91,10 +91,11 @@ def line_slope(x: np.ndarray, y: np.ndarray) -> float:
     """The least-squares slope of y against x (m,) (``np.polyfit(x, y, 1)[0]`` to rounding:
     sum dx dy / sum dx^2 about the means, without polyfit's SVD; x must vary). A flat y
     has slope 0 exactly (polyfit gives a rounding residue of about 1e-15 there)."""
-    dy = y - y.mean()
+    add = np.add.reduce  # sum / size: x.mean() itself, without mean()'s Python wrapper
+    dy = y - add(y) / y.size
     if not dy.any():
         return 0.0
-    dx = x - x.mean()
+    dx = x - add(x) / x.size
     return float(dx @ dy / (dx @ dx))
 
 

@@ -457,10 +457,9 @@ def run_verdict(t: np.ndarray, error: np.ndarray, de: np.ndarray | None, v_ref: 
                          floor=(floor or {}).get("error_floor", 0.0), clipped=clipped,
                          tau=tau, tau_cmd=tau_cmd, tau_limit=tau_limit,
                          torque_floor=(floor or {}).get("torque_floor", 0.0))
-    v = replace(v, floor=floor)
     if predicted is None:
-        return replace(v, note=note)
-    return _reconcile(replace(v, predicted=predicted, note=note), t, start, plant)
+        return replace(v, floor=floor, note=note)
+    return _reconcile(replace(v, floor=floor, predicted=predicted, note=note), t, start, plant)
 
 
 def _predicted_floor(robot: Robot, controller: dict[str, Any], plant: dict[str, Any],
