@@ -3,7 +3,8 @@
 // reference, the disturbance and the sensor noise per chunk into buffers it owns; an Arm
 // views those buffers, the run's state (theta, v, the law's x, the delayed torque, the
 // differencer's memory, the counters) and its log, all numpy arrays that Python owns: nothing
-// of a run is kept here between calls but the views, the model and the scratch.
+// of a run is kept here between calls but the views and the model (a call works on its
+// own copy of the state, Run, and stores it back).
 // run_chunk runs one arm; run_arms runs a batch's arms on threads (each arm its own model
 // copy, configuration, state and inputs), both with the GIL released.
 #include <nanobind/eigen/dense.h>
@@ -234,7 +235,7 @@ struct Config {
   }
 };
 
-// Scratch of one arm, allocated once per run.
+// Scratch of one arm, allocated per call by the thread that runs it (Run).
 struct Work {
   Vec f, d, mq, mv, ma, a_minus, z, zc, y, tau_cmd, tau_app, dtau, a, dhat, x_next;
   Vec th2, v2, a1, a2, a3, v1, v3, v4, fs, ds, rhs, u;
@@ -278,8 +279,8 @@ const Config &prepared(const Config &c, Index n) {
   return c;
 }
 
-// One arm's run: its model and configuration, views of the arrays Python owns (the state
-// between calls, this chunk's inputs, the log) and its scratch.
+// One arm's run: its model and configuration and views of the arrays Python owns (the
+// state between calls, this chunk's inputs, the log).
 struct Arm {
   Dynamics &dyn;
   const Config &c;
@@ -295,7 +296,6 @@ struct Arm {
   MapV g_prev;  // the drive's g(q_{k-1}) (g(q_0) before the run)
   Eigen::Map<Eigen::Matrix<uint8_t, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>>
       limited;  // (n + 1, nv): where the rate limit changed the torque (or 0 x 0)
-  Work w;
 
   Arm(Dynamics &dyn_, const Config &c_, Arr theta0, Arr v0, Arr x0, Arr tp, Arr qp,
       IArr cnt, Arr ref0, Arr dist0, Arr noise0, Arr block0, Arr times0, Arr dhat0,
@@ -308,9 +308,9 @@ struct Arm {
         dist(mat(dist_)), noise(mat(noise_)), block(mat(block_)), dhat(mat(dhat_)),
         times(vec(times_)), g_prev(vec(g_prev_)),
         limited(limited_.data(), limited_.ndim() == 2 ? Index(limited_.shape(0)) : 0,
-                limited_.ndim() == 2 ? Index(limited_.shape(1)) : 0),
-        w(prepared(c_, dyn_.model.nv), dyn_.model.nv) {
+                limited_.ndim() == 2 ? Index(limited_.shape(1)) : 0) {
     const Index n = dyn.model.nv;
+    prepared(c, n);
     auto need = [](bool ok, const char *what) {
       if (!ok) throw std::invalid_argument(std::string("Arm: ") + what);
     };
@@ -339,6 +339,41 @@ struct Arm {
   Index evaluations() const {
     return (c.rk4 ? 3 : 1) * c.substeps * (c.late.size() ? 2 : 1);
   }
+};
+
+// One call's working copy of an arm, made by the thread that runs it: the state and the
+// scratch live in that thread's own memory (no cache line shared with an arm another
+// thread runs: Python allocates the arms' small arrays side by side), and go back into
+// Python's arrays when the call ends (store). The inputs and the log are the Arm's views.
+struct Run {
+  Arm &arm;
+  Dynamics &dyn;
+  const Config &c;
+  const MapM &ref, &dist, &noise;
+  MapM &block, &dhat;
+  MapV &times;
+  decltype(Arm::limited) &limited;
+  Vec theta, v, x, tau_prev, q_prev, g_prev;
+  Eigen::Matrix<int64_t, 5, 1> counters;
+  Work w;
+
+  explicit Run(Arm &a)
+      : arm(a), dyn(a.dyn), c(a.c), ref(a.ref), dist(a.dist), noise(a.noise),
+        block(a.block), dhat(a.dhat), times(a.times), limited(a.limited), theta(a.theta),
+        v(a.v), x(a.x), tau_prev(a.tau_prev), q_prev(a.q_prev), g_prev(a.g_prev),
+        counters(a.counters), w(a.c, a.dyn.model.nv) {}
+
+  void store() {
+    arm.theta = theta;
+    arm.v = v;
+    arm.x = x;
+    arm.tau_prev = tau_prev;
+    arm.q_prev = q_prev;
+    arm.g_prev = g_prev;
+    arm.counters = counters;
+  }
+
+  Index evaluations() const { return arm.evaluations(); }
 };
 
 // ------------------------------------------------------------------ the plant's forces
@@ -377,14 +412,14 @@ const Vec &accel(Dynamics &dyn, const CRefV &theta, const CRefV &v, const CRefV 
 }
 
 // -------------------------------------------------------------------- 1. divergence
-bool diverged(const Config &c, const MapV &theta, const MapV &v) {
+bool diverged(const Config &c, const Vec &theta, const Vec &v) {
   if (!theta.allFinite() || !v.allFinite()) return true;
   return theta.cwiseAbs().maxCoeff() > c.q_bound || v.cwiseAbs().maxCoeff() > c.v_bound;
 }
 
 // ------------------------------------------------------------------- 2. measurements
 // the encoders / tachometers: noise, quantisation, differencing (as SensorState.read)
-void measure(Arm &s, bool first, const double *noise) {
+void measure(Run &s, bool first, const double *noise) {
   const Config &c = s.c;
   Work &w = s.w;
   const Index n = s.theta.size();
@@ -416,14 +451,14 @@ void measure(Arm &s, bool first, const double *noise) {
 
 // the drive's own gravity compensation: g(q_k) (held over the period; zeros without);
 // before the run the drive held the arm, g_{-1} = g(q_0) (as Arm.gravity)
-void drive_gravity(Arm &s, bool first) {
+void drive_gravity(Run &s, bool first) {
   if (!s.c.drive_gravity) return;
   s.w.g = s.dyn.gravity(s.theta);
   if (first) s.g_prev = s.w.g;
 }
 
 // the accelerometer: a_k^- = ABA(q, v, tau_{k-1} (+ g(q_{k-1})) - f + d) plus its noise
-void accelerometer(Arm &s, const double *noise) {
+void accelerometer(Run &s, const double *noise) {
   const Config &c = s.c;
   Work &w = s.w;
   if (c.drive_gravity) {
@@ -442,7 +477,7 @@ void accelerometer(Arm &s, const double *noise) {
 
 // ------------------------------------------------------------------------ 3. control
 // y = C x + D u with u = [q_d v_d a_d q v a]; tau_cmd = y[:nv], clipped by the law's limit
-void control(Arm &s, Index i) {
+void control(Run &s, Index i) {
   const Config &c = s.c;
   Work &w = s.w;
   const Index n = s.theta.size(), nx = c.nx;
@@ -461,7 +496,7 @@ void control(Arm &s, Index i) {
 }
 
 // the ideal loop: (M + G) a = tau0 - h - f + d, tau = tau0 - G a (the plant's M, h)
-void ideal_loop(Arm &s) {
+void ideal_loop(Run &s) {
   const Config &c = s.c;
   Work &w = s.w;
   w.MG = s.dyn.mass(s.theta);
@@ -486,7 +521,7 @@ bool saturate(const Config &c, Work &w) {
 // the drive's rules after the effort limit (contract.drive_torque): on a missed cycle the
 // previous applied torque is held; else the rate limit clips tau into tau_{k-1} +- rate T;
 // limited[k] says where the rate limit changed it
-void drive(Arm &s, int64_t k) {
+void drive(Run &s, int64_t k) {
   const Config &c = s.c;
   Work &w = s.w;
   const bool rate = c.rate_step.size() > 0;
@@ -521,7 +556,7 @@ void arm_torque(const Config &c, Work &w) {
 }
 
 // the law's commit: d_hat (with F tau) and x+ = A x + B u + E tau_applied
-void commit(Arm &s) {
+void commit(Run &s) {
   const Config &c = s.c;
   Work &w = s.w;
   const Index n = s.theta.size();
@@ -538,7 +573,7 @@ void commit(Arm &s) {
 
 // a_k^+ = ABA(q, v, tau_arm - f + d), the logged acceleration; with the accelerometer
 // the state is the one its a_k^- was computed at: a_k^- + M^-1 (tau_arm - its torque)
-void acceleration(Arm &s) {
+void acceleration(Run &s) {
   Work &w = s.w;
   if (s.c.acceleration == 1) {
     w.dtau = w.tau_arm - w.tau_in;
@@ -549,7 +584,7 @@ void acceleration(Arm &s) {
 }
 
 // ----------------------------------------------------------------------------- log
-void log_row(Arm &s, double t, Index i) {
+void log_row(Run &s, double t, Index i) {
   const Work &w = s.w;
   const Index n = s.theta.size();
   const Index row = static_cast<Index>(s.counters[1]);
@@ -570,7 +605,7 @@ void log_row(Arm &s, double t, Index i) {
 // ------------------------------------------------------------ 5. the plant over a period
 // one classic RK4 step of h of (theta' = v, v' = a), torque held; the stage disturbances
 // are rows j0 (t), j0 + 1 (t + h/2) and j0 + 2 (t + h) of the instant's evaluation times
-void rk4_step(Arm &s, const Vec &a1, const Vec &tau, double h, Index j0) {
+void rk4_step(Run &s, const Vec &a1, const Vec &tau, double h, Index j0) {
   const Config &c = s.c;
   Work &w = s.w;
   const double half = 0.5 * h;
@@ -597,7 +632,7 @@ void rk4_step(Arm &s, const Vec &a1, const Vec &tau, double h, Index j0) {
 
 // hold tau over substeps Euler or RK4 steps of h (Arm._integrate); a1 is the acceleration
 // at the start, the disturbance rows d0 .. (per sub-step: 1 Euler, 3 RK4)
-void integrate(Arm &s, const Vec &a1, const Vec &tau, double h, Index d0) {
+void integrate(Run &s, const Vec &a1, const Vec &tau, double h, Index d0) {
   const Config &c = s.c;
   Work &w = s.w;
   const Index per = c.rk4 ? 3 : 1;  // evaluation times per sub-step
@@ -619,13 +654,13 @@ void integrate(Arm &s, const Vec &a1, const Vec &tau, double h, Index d0) {
 }
 
 // hold tau_arm over [t, t + T); w.a is the acceleration at t
-void advance(Arm &s, Index d0) { integrate(s, s.w.a, s.w.tau_arm, s.c.h, d0); }
+void advance(Run &s, Index d0) { integrate(s, s.w.a, s.w.tau_arm, s.c.h, d0); }
 
 // jitter (Arm.advance, contract.late_segments): the command of instant k arrives late by
 // delta_k, so the period is two segments of substeps steps each: the previous torque
 // (w.before) over [t, t + delta_k), then tau_arm over [t + delta_k, t + T); the second
 // segment's disturbance rows follow the first's
-void advance_late(Arm &s, int64_t k, Index d0) {
+void advance_late(Run &s, int64_t k, Index d0) {
   const Config &c = s.c;
   Work &w = s.w;
   const double late = c.late[k];
@@ -643,7 +678,7 @@ void advance_late(Arm &s, int64_t k, Index d0) {
 // --------------------------------------------------------------------- one instant
 // Instant k = counters[0], row i of this chunk's inputs; false when the run stops there:
 // at divergence (counters[3] = 1, before the instant) or after instant n (counters[3] = 2).
-bool instant(Arm &s, Index i) {
+bool instant(Run &s, Index i) {
   const Config &c = s.c;
   Work &w = s.w;
   const int64_t k = s.counters[0];
@@ -693,10 +728,12 @@ bool instant(Arm &s, Index i) {
 
 // the instants of rows 0 .. rows - 1 of the arm's inputs (from instant counters[0]), or
 // until the run stops
-void run_rows(Arm &s, int64_t rows) {
+void run_rows(Arm &arm, int64_t rows) {
+  Run s(arm);
   rows = std::min<int64_t>(rows, s.ref.rows());
   for (Index i = 0; i < rows && s.counters[3] == 0; ++i)
-    if (!instant(s, i)) return;
+    if (!instant(s, i)) break;
+  s.store();
 }
 
 // one arm's chunk (GIL released)

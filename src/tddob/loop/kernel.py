@@ -251,7 +251,7 @@ class KernelArm:
         r = min(self.rows, cfg.n + 1 - k0)
         ts = np.arange(k0, k0 + r) * cfg.T
         if fills_ref:
-            self.ref[:r] = np.concatenate(self.reference.evaluate(ts), axis=1)
+            np.concatenate(self.reference.evaluate(ts), axis=1, out=self.ref[:r])
         if self.arm.dist is not None:
             dist = self.arm.dist
             late = None if self.arm.late is None else self.arm.late[k0:k0 + r]
