@@ -258,6 +258,10 @@ def _scenario(robot_name: str, robot: Any, label: str, sensors: str, *, duration
                       "q_goal": (q0 + 0.1).tolist(), "move_time": min(1.0, duration)}})
 
 
+def _median(xs: list[float]) -> float:
+    return sorted(xs)[len(xs) // 2]
+
+
 def _stable(res: Any) -> bool:
     verdict = getattr(res, "verdict", None)
     ok = bool(res.success)
@@ -270,10 +274,15 @@ def headline(*, quick: bool = False, robot_name: str = "panda",
              log: Callable[[str], Any] | None = None) -> dict[str, Any]:
     """The whole simulate() call per period / one pin.aba call, per controller and sensors.
 
+    Each repeat of a run is timed right after a burst of ``pin.aba`` calls, and its ratio
+    is to that burst: on a shared machine the load moves both alike (one ``pin.aba``
+    figure taken at the start made every ratio of a run hit by a busy spell wrong).
+
     Returns:
-        ``aba_us`` and ``rows``: one per (controller, sensors) with ``wall_s`` (median over
-        repeats), ``per_step_us``, ``ratio``, ``limit``, ``met``, ``stable``, ``loop``
-        (the strategy the run took), ``steps``.
+        ``aba_us`` (the median burst) and ``rows``: one per (controller, sensors) with
+        ``wall_s`` (median over repeats), ``per_step_us``, ``ratio`` and ``cpu_ratio``
+        (medians of the paired ratios), ``limit``, ``met``, ``stable``, ``loop`` (the
+        strategy the run took), ``steps``.
     """
     import numpy as np
     import pinocchio as pin
@@ -283,57 +292,58 @@ def headline(*, quick: bool = False, robot_name: str = "panda",
 
     say = log or (lambda _msg: None)
     robot = load_robot(robot_name)
-    duration, repeats = (0.2, 1) if quick else (3.0, 3)
+    duration, repeats = (0.2, 1) if quick else (3.0, 5)
     m, d = robot.model, robot.model.createData()
     rng = np.random.default_rng(0)
     q = robot.configuration(robot.random_coordinates(rng))
     v, tau = rng.standard_normal(robot.nv), rng.standard_normal(robot.nv)
-    t_aba = per_call(lambda: pin.aba(m, d, q, v, tau), number=200 if quick else 5000,
-                     repeats=3 if quick else 9)
+
+    def aba() -> float:  # one burst of pin.aba calls, timed beside each run
+        return per_call(lambda: pin.aba(m, d, q, v, tau), number=200 if quick else 2000,
+                        repeats=3)
+
+    steps = int(round(duration / 1e-3))
+    bursts: list[float] = []
+
+    def timed(b: Any, kw: dict[str, Any], per: int) -> dict[str, Any]:
+        """The median over repeats of the whole call, each repeat over the pin.aba burst
+        timed just before it (a shared machine's load moves both alike)."""
+        simulate(b.plant, b.controller, b.reference, **kw)  # warm-up, untimed
+        walls, cpus, ratios, cpu_ratios = [], [], [], []
+        for _ in range(repeats):
+            t_aba = aba() * per
+            bursts.append(t_aba / per)
+            t0, c0 = time.perf_counter(), time.process_time()
+            res = simulate(b.plant, b.controller, b.reference, **kw)
+            walls.append(time.perf_counter() - t0)
+            cpus.append(time.process_time() - c0)
+            ratios.append(walls[-1] / steps / t_aba)
+            cpu_ratios.append(cpus[-1] / steps / t_aba)
+        wall = _median(walls)
+        inner = res.metadata.get("wall_time_s")  # the loop's own timer: what is not setup
+        return {"wall_s": wall, "steps": steps, "per_step_us": wall / steps * 1e6,
+                "ratio": _median(ratios),
+                "loop_timer_us": None if inner is None else inner / steps * 1e6,
+                "cpu_ratio": _median(cpu_ratios), "stable": _stable(res),
+                "loop": res.metadata.get("loop")}
+
     rows = []
     for sensors in SENSORS:
         for label in HEADLINE_CONTROLLERS:
             say(f"bench: {robot_name} {label} ({sensors})")
             b = _scenario(robot_name, robot, label, sensors, duration=duration).build(cache=True)
-            simulate(b.plant, b.controller, b.reference, **b.sim_kwargs)  # warm-up, untimed
-            walls, cpus = [], []
-            for _ in range(repeats):
-                t0, c0 = time.perf_counter(), time.process_time()
-                res = simulate(b.plant, b.controller, b.reference, **b.sim_kwargs)
-                walls.append(time.perf_counter() - t0)
-                cpus.append(time.process_time() - c0)
-            wall, cpu = sorted(walls)[len(walls) // 2], sorted(cpus)[len(cpus) // 2]
-            steps = int(round(duration / 1e-3))
-            ratio = wall / steps / t_aba
-            inner = res.metadata.get("wall_time_s")  # the loop's own timer: what is not setup
             limit = ACCEL_LIMIT if label == "tddob:accel=sensor" else HEADLINE_LIMIT
-            rows.append({"controller": label, "sensors": sensors, "wall_s": wall,
-                         "steps": steps, "per_step_us": wall / steps * 1e6, "ratio": ratio,
-                         "loop_timer_us": None if inner is None else inner / steps * 1e6,
-                         "cpu_ratio": cpu / steps / t_aba, "limit": limit,
-                         "met": bool(ratio <= limit),
-                         "stable": _stable(res), "loop": res.metadata.get("loop")})
+            row = timed(b, b.sim_kwargs, 1)
+            rows.append({"controller": label, "sensors": sensors, **row, "limit": limit,
+                         "met": bool(row["ratio"] <= limit)})
     # sub-steps: PD, exact sensors, SUBSTEPS plant steps per instant, over SUBSTEPS ABA calls
     say(f"bench: {robot_name} pd, {SUBSTEPS} sub-steps")
     b = _scenario(robot_name, robot, "pd", "exact", duration=duration).build(cache=True)
-    kw = {**b.sim_kwargs, "substeps": SUBSTEPS}
-    simulate(b.plant, b.controller, b.reference, **kw)
-    walls, cpus = [], []
-    for _ in range(repeats):
-        t0, c0 = time.perf_counter(), time.process_time()
-        res = simulate(b.plant, b.controller, b.reference, **kw)
-        walls.append(time.perf_counter() - t0)
-        cpus.append(time.process_time() - c0)
-    wall, cpu = sorted(walls)[len(walls) // 2], sorted(cpus)[len(cpus) // 2]
-    steps = int(round(duration / 1e-3))
-    ratio = wall / steps / (SUBSTEPS * t_aba)
-    inner = res.metadata.get("wall_time_s")
-    rows.append({"controller": "pd", "sensors": f"exact, {SUBSTEPS} sub-steps", "wall_s": wall,
-                 "steps": steps, "per_step_us": wall / steps * 1e6, "ratio": ratio,
-                 "loop_timer_us": None if inner is None else inner / steps * 1e6,
-                 "cpu_ratio": cpu / steps / (SUBSTEPS * t_aba), "limit": SUBSTEP_LIMIT,
-                 "met": bool(ratio <= SUBSTEP_LIMIT), "stable": _stable(res),
-                 "loop": res.metadata.get("loop"), "per": f"{SUBSTEPS} x pin.aba"})
+    row = timed(b, {**b.sim_kwargs, "substeps": SUBSTEPS}, SUBSTEPS)
+    rows.append({"controller": "pd", "sensors": f"exact, {SUBSTEPS} sub-steps", **row,
+                 "limit": SUBSTEP_LIMIT, "met": bool(row["ratio"] <= SUBSTEP_LIMIT),
+                 "per": f"{SUBSTEPS} x pin.aba"})
+    t_aba = _median(bursts)
     return {"robot": robot_name, "T": 1e-3, "duration": duration, "aba_us": t_aba * 1e6,
             "rows": rows}
 
@@ -343,9 +353,12 @@ def batched(*, quick: bool = False, robot_name: str = "panda", B: int = BATCH_SI
     """B arms stepped together, one controller object per arm, per-arm seeds: the whole
     simulate_batch() call per arm-period / abaInParallel's per-arm cost at the same B.
 
+    Each repeat is paired with a burst of abaInParallel timed just before it, as in
+    :func:`headline`; the thread comparison alternates one and two threads.
+
     Returns:
-        ``B``, ``abaInParallel_per_arm_us`` and ``rows`` as in :func:`headline`
-        (``per_arm_step_us`` instead of ``per_step_us``).
+        ``B``, ``abaInParallel_per_arm_us`` (the median burst) and ``rows`` as in
+        :func:`headline` (``per_arm_step_us`` instead of ``per_step_us``).
     """
     import numpy as np
     import pinocchio as pin
@@ -367,7 +380,12 @@ def batched(*, quick: bool = False, robot_name: str = "panda", B: int = BATCH_SI
     def par() -> None:
         pin.abaInParallel(1, pool, Q.T, V.T, U.T, A.T)
 
-    t_par = per_call(par, number=20 if quick else 500, repeats=3 if quick else 7) / B
+    def per_arm() -> float:  # abaInParallel per arm, timed beside each batch
+        return per_call(par, number=20 if quick else 200, repeats=3) / B
+
+    steps = int(round(duration / 1e-3))
+    bursts: list[float] = []
+    repeats = 1 if quick else 3
     rows = []
     for sensors in SENSORS:
         for label in HEADLINE_CONTROLLERS:
@@ -376,37 +394,48 @@ def batched(*, quick: bool = False, robot_name: str = "panda", B: int = BATCH_SI
                               seed=i).build(cache=True) for i in range(B)]
             kw = {k: v for k, v in arms[0].sim_kwargs.items()
                   if k not in ("q0", "v0", "seed", "loop")}
-            t0, c0 = time.perf_counter(), time.process_time()
-            br = simulate_batch([a.plant for a in arms], [a.controller for a in arms],
-                                [a.reference for a in arms],
-                                q0=np.array([a.q0 for a in arms]),
-                                v0=np.zeros((B, nv)), seeds=list(range(B)), **kw)
-            wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-            steps = int(round(duration / 1e-3))
-            ratio = wall / steps / B / t_par
+            walls, ratios, cpu_ratios = [], [], []
+            for _ in range(repeats):
+                t_par = per_arm()
+                bursts.append(t_par)
+                t0, c0 = time.perf_counter(), time.process_time()
+                br = simulate_batch([a.plant for a in arms], [a.controller for a in arms],
+                                    [a.reference for a in arms],
+                                    q0=np.array([a.q0 for a in arms]),
+                                    v0=np.zeros((B, nv)), seeds=list(range(B)), **kw)
+                wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+                walls.append(wall)
+                ratios.append(wall / steps / B / t_par)
+                cpu_ratios.append(cpu / steps / B / t_par)
+            wall, ratio = _median(walls), _median(ratios)
             rows.append({"controller": label, "sensors": sensors, "wall_s": wall,
                          "steps": steps, "per_arm_step_us": wall / steps / B * 1e6,
-                         "ratio": ratio, "cpu_ratio": cpu / steps / B / t_par,
+                         "ratio": ratio, "cpu_ratio": _median(cpu_ratios),
                          "limit": BATCH_LIMIT,
                          "met": bool(ratio <= BATCH_LIMIT),
                          "stable": all(_stable(r) for r in br.results),
                          "loop": br.results[0].metadata.get("loop")})
-    # two threads against one: the first controller, exact sensors
+    t_par = _median(bursts)
+    # two threads against one: the first controller, exact sensors; one and two threads
+    # alternately, the medians of each (a busy spell hits one repeat, not one side)
     label = next(iter(HEADLINE_CONTROLLERS))
     say(f"bench: batched B = {B} {label} on 1 and 2 threads")
     arms = [_scenario(robot_name, robot, label, "exact", duration=duration,
                       seed=i).build(cache=True) for i in range(B)]
     kw = {k: v for k, v in arms[0].sim_kwargs.items() if k not in ("q0", "v0", "seed", "loop")}
-    walls = {}
-    for threads in (1, 2):
-        t0 = time.perf_counter()
-        br = simulate_batch([a.plant for a in arms], [a.controller for a in arms],
-                            [a.reference for a in arms], q0=np.array([a.q0 for a in arms]),
-                            v0=np.zeros((B, nv)), seeds=list(range(B)), threads=threads, **kw)
-        walls[threads] = time.perf_counter() - t0
-    speedup = walls[1] / walls[2]
-    threads_row = {"controller": label, "sensors": "exact", "wall_1_s": walls[1],
-                   "wall_2_s": walls[2], "speedup": speedup, "limit": THREADS_SPEEDUP,
+    runs: dict[int, list[float]] = {1: [], 2: []}
+    for _ in range(repeats):
+        for threads in (1, 2):
+            t0 = time.perf_counter()
+            br = simulate_batch([a.plant for a in arms], [a.controller for a in arms],
+                                [a.reference for a in arms], q0=np.array([a.q0 for a in arms]),
+                                v0=np.zeros((B, nv)), seeds=list(range(B)), threads=threads,
+                                **kw)
+            runs[threads].append(time.perf_counter() - t0)
+    by_threads = {k: _median(v) for k, v in runs.items()}
+    speedup = by_threads[1] / by_threads[2]
+    threads_row = {"controller": label, "sensors": "exact", "wall_1_s": by_threads[1],
+                   "wall_2_s": by_threads[2], "speedup": speedup, "limit": THREADS_SPEEDUP,
                    "met": bool(speedup >= THREADS_SPEEDUP),
                    "loop": br.results[0].metadata.get("loop")}
     return {"robot": robot_name, "B": B, "duration": duration,
