@@ -418,3 +418,36 @@ def test_kernel_batch_shared_reference_and_a_diverging_arm(
         if b != 0:  # (the diverging loop amplifies rounding by its gain every instant)
             assert_same(br[b], simulate(plant, make(b), ref, seed=4 + b, loop="reference",
                                         **kw))
+
+
+@needs_kernel
+def test_kernel_batch_pooled_equals_each_arm_alone(two_link: Robot,
+                                                   monkeypatch: pytest.MonkeyPatch) -> None:
+    """On two threads a batch larger than a wave runs each arm whole on the kernel's worker
+    threads while Python makes the finished arms' Results: every arm (laws, seeds, a
+    diverging one, references shared or not) is simulate() of that arm alone, bit for bit;
+    every Result carries the batch's wall time."""
+    plant = Plant(two_link, **PLANTS["quantised_noisy+stribeck"], tau_limit=None)
+    plain = [law for law in LAWS if build(law[0], nv=2, Mhat=law[2], T=T, Kp=1.0, Kd=1.0,
+                                          **law[1]).acceleration is None]
+    laws = [plain[b % len(plain)] for b in range(9)]  # (a batch shares its acceleration)
+    ref = Quintic(Q0, QF, 0.2)
+    refs = [ref if b % 3 else Quintic(Q0, QF, 0.25) for b in range(9)]
+
+    def make(b: int) -> Any:
+        name, params, mhat = laws[b]
+        gains = (4e6, 1e4) if b == 4 else (100.0, 20.0)  # arm 4 diverges
+        return build(name, nv=2, Mhat=mhat, T=T, Kp=gains[0], Kd=gains[1], **params)
+
+    kw = dict(duration=0.3, q0=Q0, check_reference="ignore", substeps=1, v_bound=50.0)
+    pooled = []
+    real = kernel_loop._run_pooled
+    monkeypatch.setattr(kernel_loop, "_run_pooled",
+                        lambda *a, **k: pooled.append(1) or real(*a, **k))
+    br = simulate_batch(plant, [make(b) for b in range(9)], refs, T=T,
+                        seeds=list(range(20, 29)), threads=2, **kw)
+    assert pooled and br[4].diverged_at is not None
+    for b in range(9):
+        assert br[b].metadata["wall_time_s"] == br.wall_time_s
+        assert_same(br[b], simulate(plant, make(b), refs[b], seed=20 + b, loop="kernel",
+                                    **kw), 0.0)

@@ -25,6 +25,9 @@
 
 #include <algorithm>
 #include <atomic>
+#include <condition_variable>
+#include <deque>
+#include <mutex>
 #include <cmath>
 #include <cstdint>
 #include <exception>
@@ -766,6 +769,89 @@ void run_arms(const std::vector<Arm *> &arms, int64_t rows, int threads) {
   if (error) std::rethrow_exception(error);
 }
 
+// A batch's arms run in the background on `threads` threads, each arm's run whole (rows
+// instants: inputs filled for every one of them), in the order they are added. Python
+// adds arms and takes the finished ones (wait, GIL released), so what it does per arm (fill
+// the next arms' inputs, a finished arm's Result) overlaps the compiled runs; the worker
+// threads never take the GIL.
+class Pool {
+ public:
+  Pool(int threads, int64_t rows) : rows_(rows) {
+    for (int t = 0; t < std::max(threads, 1); ++t) workers_.emplace_back([this] { work(); });
+  }
+  ~Pool() { close(); }
+
+  // queue arms (each with its caller's index; each needs its own Dynamics)
+  void add(const std::vector<Arm *> &arms, const std::vector<int64_t> &ids) {
+    if (arms.size() != ids.size()) throw std::invalid_argument("Pool.add: one id per arm");
+    {
+      std::lock_guard<std::mutex> lock(m_);
+      for (size_t i = 0; i < arms.size(); ++i) todo_.emplace_back(arms[i], ids[i]);
+    }
+    work_.notify_all();
+  }
+
+  // the ids of the arms finished since the last call: waits for at least one unless
+  // nothing is queued or running (then returns what there is, maybe none)
+  std::vector<int64_t> wait() {
+    std::unique_lock<std::mutex> lock(m_);
+    done_cv_.wait(lock, [this] { return !done_.empty() || error_ || (todo_.empty() && !running_); });
+    if (error_) std::rethrow_exception(error_);
+    std::vector<int64_t> out;
+    out.swap(done_);
+    return out;
+  }
+
+  // stop the workers once the queue is empty
+  void close() {
+    {
+      std::lock_guard<std::mutex> lock(m_);
+      closed_ = true;
+    }
+    work_.notify_all();
+    for (auto &t : workers_)
+      if (t.joinable()) t.join();
+  }
+
+ private:
+  void work() {
+    for (;;) {
+      std::pair<Arm *, int64_t> job;
+      {
+        std::unique_lock<std::mutex> lock(m_);
+        work_.wait(lock, [this] { return closed_ || !todo_.empty(); });
+        if (todo_.empty()) return;
+        job = todo_.front();
+        todo_.pop_front();
+        ++running_;
+      }
+      std::exception_ptr error;
+      try {
+        run_rows(*job.first, rows_);
+      } catch (...) {
+        error = std::current_exception();
+      }
+      {
+        std::lock_guard<std::mutex> lock(m_);
+        --running_;
+        if (error && !error_) error_ = error;
+        done_.push_back(job.second);
+      }
+      done_cv_.notify_all();
+    }
+  }
+
+  int64_t rows_;
+  std::mutex m_;
+  std::condition_variable work_, done_cv_;
+  std::deque<std::pair<Arm *, int64_t>> todo_;
+  std::vector<int64_t> done_;
+  int running_ = 0;
+  bool closed_ = false;
+  std::exception_ptr error_;
+  std::vector<std::thread> workers_;
+};
+
 NB_MODULE(_ext, m) {
   m.doc() = "tddob's compiled closed loop (see tddob.loop.kernel)";
   m.attr("pinocchio_version") = PINOCCHIO_VERSION;
@@ -816,6 +902,15 @@ NB_MODULE(_ext, m) {
            nb::arg("g_prev").noconvert(), nb::arg("limited").noconvert(),
            nb::keep_alive<1, 2>(), nb::keep_alive<1, 3>(),
            "One arm's run over arrays Python owns (see kernel.cpp).");
+  nb::class_<Pool>(m, "Pool")
+      .def(nb::init<int, int64_t>(), nb::arg("threads"), nb::arg("rows"),
+           "Worker threads running added arms' first `rows` input rows (see kernel.cpp).")
+      .def("add", &Pool::add, nb::arg("arms"), nb::arg("ids"),
+           nb::call_guard<nb::gil_scoped_release>(), "Queue arms (kept alive by the caller).")
+      .def("wait", &Pool::wait, nb::call_guard<nb::gil_scoped_release>(),
+           "The ids of the arms finished since the last call (waits for one).")
+      .def("close", &Pool::close, nb::call_guard<nb::gil_scoped_release>(),
+           "Stop the workers once every queued arm has run.");
   m.def("run_chunk", &run_chunk, nb::arg("arm"), nb::arg("rows"),
         nb::call_guard<nb::gil_scoped_release>(),
         "Run the instants of the arm's first `rows` input rows in place.");

@@ -687,27 +687,35 @@ class _Batch:
 
 
 def _kernel_batch(s: _Setup) -> BatchResult:
-    """The batch on the compiled kernel (:func:`tddob.loop.kernel.run_batch`). BLAS on
-    one thread for the runs too: an OpenBLAS thread woken by an earlier analysis spins on
-    a core that the kernel's threads need."""
-    with one_blas_thread():
-        runs, wall = run_batch(s)
+    """The batch on the compiled kernel (:func:`tddob.loop.kernel.run_batch`): on two or
+    more threads each arm's Result is made as soon as the arm is finished, while the
+    kernel's threads run the others (the kernel's wall time, known at the end, is then
+    written into every Result). BLAS on one thread throughout: an OpenBLAS thread woken by
+    an analysis spins on a core that the kernel's threads need."""
     cfg = s.cfg
     versions = package_versions()
     common = cfg.metadata()  # what every arm's metadata shares (each arm gets its own copy)
-    results = []
+    results: list[Any] = [None] * s.nB
+
+    def done(b: int, logbook: Any, out: dict[str, Any], arm: Any, wall: float = 0.0) -> None:
+        run = {**common, "step": s.step, "seed": s.seeds[b],
+               "q0": s.theta0[b].tolist(), "v0": s.v_init[b].tolist(),
+               "batch": {"index": b, "size": s.nB, "threads": s.threads}}
+        instants = cfg.n + 1 if out["diverged_at"] is None else out["steps_done"]
+        results[b] = finish(
+            logbook.arrays(logbook.rows), logbook.rows, s.plist[b].robot, s.plist[b],
+            spec_dict(s.clist[b]), s.rlist[b], s.acc_mode, out["diverged_at"],
+            out["message"], wall, out["steps_done"], out["saturated"], run,
+            path="kernel", versions=versions, controller_object=s.clist[b],
+            interface=arm.report(instants, s.plist[b]))
+
     with one_blas_thread():
+        runs, wall = run_batch(s, done)
         for b, (logbook, out, arm) in enumerate(runs):
-            run = {**common, "step": s.step, "seed": s.seeds[b],
-                   "q0": s.theta0[b].tolist(), "v0": s.v_init[b].tolist(),
-                   "batch": {"index": b, "size": s.nB, "threads": s.threads}}
-            instants = cfg.n + 1 if out["diverged_at"] is None else out["steps_done"]
-            results.append(finish(
-                logbook.arrays(logbook.rows), logbook.rows, s.plist[b].robot, s.plist[b],
-                spec_dict(s.clist[b]), s.rlist[b], s.acc_mode, out["diverged_at"],
-                out["message"], wall, out["steps_done"], out["saturated"], run,
-                path="kernel", versions=versions, controller_object=s.clist[b],
-                interface=arm.report(instants, s.plist[b])))
+            if results[b] is None:
+                done(b, logbook, out, arm, wall)
+            else:
+                results[b].metadata["wall_time_s"] = wall
     return BatchResult(results, wall_time_s=wall, threads=s.threads,
                        groups=model_groups(s.plist))
 

@@ -29,6 +29,7 @@ import logging
 import threading
 import time
 import weakref
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -230,9 +231,16 @@ class KernelArm:
         self.ref = np.zeros((rows, 3 * n)) if ref is None else ref
         self.noise = np.zeros((rows, self.std.size))
         self.dist = np.zeros((rows * per if arm.dist is not None else 0, n))
-        self.kernel = ext.Arm(dyn, self.config, self.theta, self.v, self.x, self.tau_prev,
+        self._outcome: tuple[Log, dict[str, Any]] | None = None
+        self.kernel: Any = ext.Arm(dyn, self.config, self.theta, self.v, self.x, self.tau_prev,
                               self.q_prev, self.counters, self.ref, self.dist, self.noise,
                               block, self.log.t, dhat, self.g_prev, self.limited)
+
+    def release(self) -> None:
+        """Drop the kernel's view and the input buffers (the run is over; the state, the
+        log and the outcome stay)."""
+        self.kernel = None
+        self.ref = self.noise = self.dist = np.zeros((0, 0))
 
     @property
     def running(self) -> bool:
@@ -265,7 +273,13 @@ class KernelArm:
         return r
 
     def outcome(self) -> tuple[Log, dict[str, Any]]:
-        """The log and the outcome (as :func:`~tddob.loop.reference.run_reference`)."""
+        """The log and the outcome (as :func:`~tddob.loop.reference.run_reference`) of the
+        finished run (made once: an ideal loop's saturation is warned once)."""
+        if self._outcome is None:
+            self._outcome = self._make_outcome()
+        return self._outcome
+
+    def _make_outcome(self) -> tuple[Log, dict[str, Any]]:
         cfg, counters = self.cfg, self.counters
         self.log.rows = int(counters[1])
         out: dict[str, Any] = {"diverged_at": None, "message": "completed",
@@ -323,41 +337,78 @@ def _ref_key(reference: Any) -> Any:
     return ("object", id(reference)) if key is None else key
 
 
-def run_batch(s: Any) -> tuple[list[tuple[Log, dict[str, Any], Arm]], float]:
+def run_batch(s: Any, done: Callable[[int, Log, dict[str, Any], Arm], None] | None = None
+              ) -> tuple[list[tuple[Log, dict[str, Any], Arm]], float]:
     """B arms on the kernel, each with its own seed (so ``simulate(..., seed=that)``
-    repeats an arm alone), law, plant, model copy and state, chunk by chunk: Python fills
-    every running arm's inputs, then one ``run_arms`` call runs them on ``s.threads``
-    threads (GIL released). ``s`` is :func:`~tddob.loop.batched.simulate_batch`'s
-    validated setup; returns each arm's (log, outcome, Arm) and the wall time."""
+    repeats an arm alone), law, plant, model copy and state, on ``s.threads`` threads.
+    ``s`` is :func:`~tddob.loop.batched.simulate_batch`'s validated setup; returns each
+    arm's (log, outcome, Arm) and the kernel's wall time.
+
+    ``done(b, log, outcome, arm)``, when given with two or more threads (and each arm's
+    inputs for the whole run within ``BUFFER_BYTES`` per two waves of arms), is called in
+    this thread for each arm as soon as it is finished, while the kernel's threads run the
+    others (:func:`_run_pooled`): what the caller does per arm (its Result and verdict, in
+    Python) overlaps the compiled runs instead of following them. Otherwise the arms run
+    in step, chunk by chunk (:func:`_run_in_step`), and the caller takes the results after."""
     ext, why = _ext()
     if ext is None:
         raise RuntimeError(why)
     cfg = s.cfg
-    base: dict[int, Any] = {}  # one Dynamics per model object, copied per arm (own Data)
     wall = time.perf_counter()
     arms = [Arm(plant, cfg, s.seeds[b]) for b, plant in enumerate(s.plist)]
     width = 6 * s.nv + max(evaluations(cfg, a) * s.nv if a.dist is not None else 0
                            for a in arms)
-    rows = chunk_rows(cfg, width, s.nB)
-    runs: list[KernelArm] = []
-    refs: dict[Any, np.ndarray] = {}  # arms following equal references share one buffer
-    keys = [_ref_key(ref) for ref in s.rlist]
-    for b, plant in enumerate(s.plist):
+    per = SensorState.CHUNK
+    whole = -(-(cfg.n + 1) // per) * per  # one kernel call for the whole run
+    size = _wave_size(s.nB, s.threads)
+    pooled = (done is not None and s.threads > 1 and s.nB > size
+              and 2 * size * whole * width * 8 <= BUFFER_BYTES)
+    bar = progress_bar(cfg, f"simulate_batch {s.robot.name} x{s.nB}")
+    progress = _Progress(bar, s.nB)
+    make = _arm_maker(ext, s, arms)
+    if pooled:
+        assert done is not None
+        runs = _run_pooled(ext, s, make, whole, size, progress, done)
+    else:
+        runs = _run_in_step(ext, s, make, chunk_rows(cfg, width, s.nB), progress)
+    if bar is not None:
+        bar.close()
+    wall = time.perf_counter() - wall
+    return [(*run.outcome(), arm) for run, arm in zip(runs, arms, strict=True)], wall
+
+
+def _arm_maker(ext: Any, s: Any, arms: list[Arm]) -> Callable[..., KernelArm]:
+    """make(b, rows, ref): arm b's KernelArm (its own copy of its model's Dynamics: its own
+    scratch Data), with ``ref`` the buffer it shares with arms of equal references."""
+    base: dict[int, Any] = {}  # one Dynamics per model object
+
+    def make(b: int, rows: int, ref: np.ndarray | None) -> KernelArm:
+        plant, ctrl = s.plist[b], s.clist[b]
         key = id(plant.robot.model)
         if key not in base:
             base[key] = dynamics(plant.robot, cached=True)
-        ctrl = s.clist[b]
         G = None if s.G is None else (s.G[b] if s.G.ndim == 3 else s.G)
-        run = KernelArm(ext, base[key].copy(), arms[b], plant, ctrl, law_of(ctrl), s.rlist[b],
-                        cfg, s.theta0[b], s.v_init[b], G, np.random.default_rng(s.seeds[b]),
-                        rows, ref=refs.get(keys[b]))
-        refs.setdefault(keys[b], run.ref)
-        runs.append(run)
-    bar = progress_bar(cfg, f"simulate_batch {s.robot.name} x{s.nB}")
+        return KernelArm(ext, base[key].copy(), arms[b], plant, ctrl, law_of(ctrl),
+                         s.rlist[b], s.cfg, s.theta0[b], s.v_init[b], G,
+                         np.random.default_rng(s.seeds[b]), rows, ref=ref)
+
+    return make
+
+
+def _run_in_step(ext: Any, s: Any, make: Callable[..., KernelArm], rows: int,
+                 progress: _Progress) -> list[KernelArm]:
+    """Every arm chunk by chunk, in step (each running arm at the same instant): Python
+    fills every running arm's inputs, then one ``run_arms`` call runs them."""
+    keys = [_ref_key(ref) for ref in s.rlist]
+    refs: dict[Any, np.ndarray] = {}  # arms following equal references share one buffer
+    runs: list[KernelArm] = []
+    for b in range(s.nB):
+        runs.append(make(b, rows, refs.get(keys[b])))
+        refs.setdefault(keys[b], runs[-1].ref)
     while True:
-        live = [b for b, run in enumerate(runs) if run.running]  # in step: one instant
+        live = [b for b, run in enumerate(runs) if run.running]
         if not live:
-            break
+            return runs
         k0 = runs[live[0]].k
         # a shared buffer is filled by its first running arm (the first may have stopped)
         fillers = {keys[b]: b for b in reversed(live)}
@@ -365,9 +416,57 @@ def run_batch(s: Any) -> tuple[list[tuple[Log, dict[str, Any], Arm]], float]:
         for b in live:
             r = runs[b].fill(fills_ref=fillers[keys[b]] == b)
         ext.run_arms([runs[b].kernel for b in live], r, s.threads)
-        if bar is not None:
-            bar.update(max(runs[b].k for b in live) - k0)
-    if bar is not None:
-        bar.close()
-    wall = time.perf_counter() - wall
-    return [(*run.outcome(), arm) for run, arm in zip(runs, arms, strict=True)], wall
+        progress.add(sum(runs[b].k - k0 for b in live))
+
+
+def _run_pooled(ext: Any, s: Any, make: Callable[..., KernelArm], rows: int, size: int,
+                progress: _Progress, done: Callable[..., None]) -> list[KernelArm]:
+    """Every arm's whole run at once on the kernel's worker threads (``ext.Pool``), wave
+    by wave (``size`` arms): this thread fills a wave's inputs and queues it while the
+    workers run the waves before it, and hands each finished arm to ``done`` (its inputs
+    are then released; at most two waves are queued ahead)."""
+    keys = [_ref_key(ref) for ref in s.rlist]
+    runs: list[Any] = [None] * s.nB
+    pool = ext.Pool(s.threads, rows)
+    queued = finished = 0
+    try:
+        while finished < s.nB:
+            if queued < s.nB and queued - finished < 2 * size:  # the workers' next wave
+                wave = range(queued, min(s.nB, queued + size))
+                refs: dict[Any, np.ndarray] = {}
+                for b in wave:
+                    runs[b] = make(b, rows, refs.get(keys[b]))
+                    runs[b].fill(fills_ref=keys[b] not in refs)
+                    refs.setdefault(keys[b], runs[b].ref)
+                pool.add([runs[b].kernel for b in wave], list(wave))
+                queued = wave.stop
+                continue
+            for b in pool.wait():
+                finished += 1
+                run = runs[b]
+                progress.add(run.k)
+                run.release()
+                done(b, *run.outcome(), run.arm)
+    finally:
+        pool.close()
+    return runs
+
+
+def _wave_size(B: int, threads: int) -> int:
+    """Arms per wave of a pooled batch: about an eighth of the batch, at least 2 x threads
+    (the last wave's results are the ones that wait for nothing to overlap)."""
+    return max(2 * threads, -(-B // 8))
+
+
+class _Progress:
+    """The batch's bar over arm-instants, shown as instants of the whole batch."""
+
+    def __init__(self, bar: Any, arms: int) -> None:
+        self.bar, self.arms, self.total = bar, arms, 0
+
+    def add(self, arm_instants: int) -> None:
+        if self.bar is None:
+            return
+        before = self.total // self.arms
+        self.total += arm_instants
+        self.bar.update(self.total // self.arms - before)
