@@ -105,99 +105,135 @@ def _knobs(spec: Any, plant: Any) -> list[tuple[str, float, Any]]:
     return out
 
 
+class _Loop:
+    """One (spec, plant) pair under changes of one parameter at a time: the growth at each
+    value asked, computed once (:func:`_growth`; a value the law refuses is NaN). The
+    diagnosis reads it lazily: a parameter's scan stops at its nearest stabilising value,
+    a boundary is sought only for the rows the text names, and the second parameter's
+    search reads the first parameter's scan again from here (each answer the one the
+    whole scan would give: :func:`_growth` is a pure function of the value)."""
+
+    def __init__(self, spec: Any, plant: Any) -> None:
+        self.spec, self.plant = spec, plant
+        self.g0 = _growth(spec, plant)
+        self.knobs = _knobs(spec, plant)
+        self._memo: dict[tuple[str, float], float] = {}
+
+    def at(self, k: int, x: float) -> float:
+        """The growth [1/s] with parameter k at x (NaN: a value the law refuses)."""
+        name, _, setter = self.knobs[k]
+        g = self._memo.get((name, x))
+        if g is None:
+            try:
+                g = _growth(*setter(x))
+            except Exception:  # a value the law refuses (T below MIN_T, ...): no loop
+                g = math.nan
+            self._memo[(name, x)] = g
+        return g
+
+    def candidates(self, k: int) -> np.ndarray:
+        """The values scanned for parameter k's boundary, in the scan's order."""
+        name, value, _ = self.knobs[k]
+        cands = value * _FACTORS if value > 0 else _ABSOLUTE
+        if name == "T":
+            cands = cands[cands <= value * 10]
+        return cands
+
+    def row(self, k: int) -> dict[str, Any]:
+        """Parameter k's row with its sensitivity (d ln rho / d ln p; per unit p at zero),
+        its boundary not yet sought (:meth:`bound`)."""
+        name, value, _ = self.knobs[k]
+        T = float(self.spec.T)
+
+        def lnrho(x: float) -> float:  # per sample, so that T's own 1/T is not counted
+            return self.at(k, x) * (x if name == "T" else T)
+
+        d = 1e-4
+        if value > 0:
+            sens = (lnrho(value * math.exp(d)) - lnrho(value * math.exp(-d))) / (2 * d)
+        else:
+            sens = (lnrho(d) - self.g0 * T) / d
+        return {"name": name, "value": value, "sensitivity": sens, "boundary": None,
+                "remedy": None, "remedy_growth": None}
+
+    def ranked(self) -> list[tuple[int, dict[str, Any]]]:
+        """(k, row) of every parameter, sorted by |sensitivity| (ties: the value farthest
+        from its default first)."""
+        spec = self.spec
+
+        def rank(kr: tuple[int, dict[str, Any]]) -> tuple[float, float]:
+            # |sensitivity| (2 digits: equal ones tie), then how far the value is from its
+            # default (K = 1e12 leads T and alpha, whose relative effect is the same)
+            r = kr[1]
+            sens = abs(r["sensitivity"]) if math.isfinite(r["sensitivity"]) else 0.0
+            d = _default(spec, r["name"])
+            far = abs(math.log(r["value"] / d)) if r["value"] > 0 and d > 0 else 0.0
+            return (-float(f"{sens:.2g}"), -far)
+
+        return sorted(((k, self.row(k)) for k in range(len(self.knobs))), key=rank)
+
+    def bound(self, k: int, row: dict[str, Any]) -> dict[str, Any]:
+        """``row`` with parameter k's boundary, remedy and remedy growth: the stabilising
+        scanned value nearest the current one (in ln p; ties: the smaller; at zero: the
+        smallest), bisected 16 times, the remedy 10 % into the stable side, verified."""
+        name, value, _ = self.knobs[k]
+        cands = self.candidates(k)
+        # the scan in order of distance from the value: the first stable one is the one
+        # the whole scan's nearest stable value would be
+        order = (np.argsort(np.abs(np.log(cands / value)), kind="stable") if value > 0
+                 else range(cands.size))
+        i = next((int(j) for j in order if self.at(k, float(cands[j])) < 0), None)
+        if i is None:
+            return row
+        lo, hi = (value if value > 0 else 0.0), float(cands[i])
+        for _ in range(16):  # bisect between the unstable value and the stable one
+            mid = math.sqrt(lo * hi) if lo > 0 else 0.5 * (lo + hi)
+            if self.at(k, mid) < 0:
+                hi = mid
+            else:
+                lo = mid
+        bound = hi
+        remedy = bound * (1.1 if bound > value else 1 / 1.1)
+        if value == 0:
+            remedy = bound * 1.1
+        rg = self.at(k, remedy)
+        if rg < 0:
+            row.update(boundary=bound, remedy=remedy, remedy_growth=rg)
+        return row
+
+
 def sensitivities(spec: Any, plant: Any) -> list[dict[str, Any]]:
     """Per parameter: ``name``, ``value``, ``sensitivity`` (d ln rho / d ln p, rho the
     spectral radius per sample; d ln rho / dp for a parameter at zero), ``boundary``
     (the nearest stabilising value or None), ``remedy`` (the verified value, 10 % into
     the stable side) and ``remedy_growth`` [1/s]; sorted by |sensitivity| (ties: the value
     farthest from its default first)."""
-    rows = []
-    g0 = _growth(spec, plant)
-    for name, value, setter in _knobs(spec, plant):
-        def at(x: float, setter: Any = setter) -> float:
-            try:
-                return _growth(*setter(x))
-            except Exception:  # a value the law refuses (T below MIN_T, ...): no loop
-                return math.nan
-
-        # sensitivity of ln rho (per sample, so that T's own 1/T in the rate is not counted)
-        def lnrho(x: float, at: Any = at, name: str = name) -> float:
-            return at(x) * (x if name == "T" else float(spec.T))
-
-        if value > 0:
-            d = 1e-4
-            sens = (lnrho(value * math.exp(d)) - lnrho(value * math.exp(-d))) / (2 * d)
-            cands = value * _FACTORS
-        else:
-            d = 1e-4
-            sens = (lnrho(d) - g0 * float(spec.T)) / d
-            cands = _ABSOLUTE
-        if name == "T":
-            cands = cands[cands <= value * 10]
-        row: dict[str, Any] = {"name": name, "value": value, "sensitivity": sens,
-                               "boundary": None, "remedy": None, "remedy_growth": None}
-        grow = np.array([at(float(c)) for c in cands])
-        ok = np.flatnonzero(grow < 0)
-        if ok.size:
-            if value > 0:
-                i = int(ok[np.argmin(np.abs(np.log(cands[ok] / value)))])
-            else:
-                i = int(ok[0])
-            lo, hi = (value if value > 0 else 0.0), float(cands[i])
-            for _ in range(16):  # bisect between the unstable value and the stable one
-                mid = math.sqrt(lo * hi) if lo > 0 else 0.5 * (lo + hi)
-                if at(mid) < 0:
-                    hi = mid
-                else:
-                    lo = mid
-            bound = hi
-            remedy = bound * (1.1 if bound > value else 1 / 1.1)
-            if value == 0:
-                remedy = bound * 1.1
-            rg = at(remedy)
-            if rg < 0:
-                row.update(boundary=bound, remedy=remedy, remedy_growth=rg)
-        rows.append(row)
-    def rank(r: dict[str, Any]) -> tuple[float, float]:
-        # |sensitivity| (2 digits: equal ones tie), then how far the value is from its
-        # default (K = 1e12 leads T and alpha, whose relative effect is the same)
-        sens = abs(r["sensitivity"]) if math.isfinite(r["sensitivity"]) else 0.0
-        d = _default(spec, r["name"])
-        far = abs(math.log(r["value"] / d)) if r["value"] > 0 and d > 0 else 0.0
-        return (-float(f"{sens:.2g}"), -far)
-
-    rows.sort(key=rank)
-    return rows
+    loop = _Loop(spec, plant)
+    return [loop.bound(k, r) for k, r in loop.ranked()]
 
 
-def _combined(spec: Any, plant: Any, rows: list[dict[str, Any]]) -> str:
+def _combined(loop: _Loop, ranked: list[tuple[int, dict[str, Any]]]) -> str:
     """When no one parameter stabilises the loop: move the most sensitive one to its best
     value in the scan, then look for a second parameter's verified boundary there."""
-    knobs = {name: setter for name, _, setter in _knobs(spec, plant)}
-    first = rows[0]
-    name, value = first["name"], first["value"]
-    cands = value * _FACTORS if value > 0 else _ABSOLUTE
-    if name == "T":
-        cands = cands[cands <= value * 10]
+    k0, first = ranked[0]
+    name = first["name"]
     best, best_g = None, math.inf
-    for c in cands:
-        try:
-            g = _growth(*knobs[name](float(c)))
-        except Exception:  # noqa: BLE001 - a value the law refuses
-            continue
+    for c in loop.candidates(k0):
+        g = loop.at(k0, float(c))
         if g < best_g:
             best, best_g = float(c), g
     if best is None:
         return ""
-    spec2, plant2 = knobs[name](best)
-    for r in sensitivities(spec2, plant2):
-        if r["remedy"] is not None and r["name"] != name:
-            side = "<=" if r["boundary"] < r["value"] else ">="
-            short, other = name.split()[0], r["name"].split()[0]
-            return (f"no one parameter stabilises it; {short} = {_fmt(best)} (its best value, "
-                    f"growth {best_g:+.3g} 1/s) with {other} {side} {_fmt(r['boundary'])} "
-                    f"does: remedy {short} = {_fmt(best)}, {other} = {_fmt(r['remedy'])} "
-                    f"(verified: growth {r['remedy_growth']:+.3g} 1/s)")
+    there = _Loop(*loop.knobs[k0][2](best))
+    for k, r in there.ranked():
+        if r["name"] == name or there.bound(k, r)["remedy"] is None:
+            continue
+        side = "<=" if r["boundary"] < r["value"] else ">="
+        short, other = name.split()[0], r["name"].split()[0]
+        return (f"no one parameter stabilises it; {short} = {_fmt(best)} (its best value, "
+                f"growth {best_g:+.3g} 1/s) with {other} {side} {_fmt(r['boundary'])} "
+                f"does: remedy {short} = {_fmt(best)}, {other} = {_fmt(r['remedy'])} "
+                f"(verified: growth {r['remedy_growth']:+.3g} 1/s)")
     return ""
 
 
@@ -207,13 +243,16 @@ def _fmt(x: float) -> str:
 
 def causes(spec: Any, plant: Any, *, top: int = 3) -> str:
     """One line: the parameters that move the unstable eigenvalue most, each with its
-    boundary and verified remedy ('' when the loop is stable)."""
-    g0 = _growth(spec, plant)
+    boundary and verified remedy ('' when the loop is stable). The boundaries beyond the
+    ``top`` rows are sought only while none has a remedy (the nearest one is named)."""
+    loop = _Loop(spec, plant)
+    g0 = loop.g0
     if not (g0 >= 0):
         return ""
-    rows = sensitivities(spec, plant)
+    ranked = loop.ranked()
+    rows = [loop.bound(k, r) for k, r in ranked[:top]]
     parts = []
-    for r in rows[:top]:
+    for r in rows:
         short = r["name"].split()[0]
         per_s = r["sensitivity"] / float(spec.T)  # ln rho per sample -> 1/s
         s = (f"{r['name']} = {_fmt(r['value'])} (the growth moves {per_s:+.3g} 1/s per unit "
@@ -227,18 +266,20 @@ def causes(spec: Any, plant: Any, *, top: int = 3) -> str:
         else:
             s += ": no value in the scanned range stabilises the loop"
         parts.append(s)
-    fixes = [r for r in rows if r["remedy"] is not None]
-    if not any(r["remedy"] is not None for r in rows[:top]) and rows:
-        combo = _combined(spec, plant, rows)
+    fix = None
+    if ranked and not any(r["remedy"] is not None for r in rows):
+        combo = _combined(loop, ranked)
         if combo:
             parts.append(combo)
+        # the first row beyond the top with a verified remedy (in rank order)
+        fix = next((r for k, r in ranked[top:] if loop.bound(k, r)["remedy"] is not None),
+                   None)
     lead = (f"the linearised loop grows at {g0:+.3g} 1/s; the parameters that move its "
             f"unstable eigenvalue most: ")
     text = lead + "; ".join(parts)
-    if fixes and all(f is not r for f in fixes for r in rows[:top]):
-        f = fixes[0]
-        text += (f"; the nearest verified remedy: {f['name'].split()[0]} = "
-                 f"{_fmt(f['remedy'])} (growth {f['remedy_growth']:+.3g} 1/s)")
+    if fix is not None:
+        text += (f"; the nearest verified remedy: {fix['name'].split()[0]} = "
+                 f"{_fmt(fix['remedy'])} (growth {fix['remedy_growth']:+.3g} 1/s)")
     return text
 
 

@@ -1,0 +1,76 @@
+"""The diagnosis' fast form (tddob.judgment.causes: lazy scans, each loop evaluated once,
+boundaries sought only for the rows the text names) against its slow readable oracle
+(tests/causes_oracle.py: every parameter's whole scan and boundary, the second
+parameter's search over every row again): the same text, character for character, and
+the same rows, on failing runs of every path of the text and on loops built directly."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import causes_oracle as oracle  # tests/causes_oracle.py
+from tddob.analysis import LinearPlant, LoopSpec
+from tddob.judgment import causes
+from tddob.model.robot import Robot
+from tddob.scenario import Scenario
+
+#: failing runs: saturated with a combined remedy (K = 1e12), chattering with the
+#: nearest remedy beyond the top three (K = 3), diverged TD DOB (eq. 24's M̂, with the
+#: TDE condition over the run's configurations), growing without limits (D, b at zero),
+#: the Panda pinned by a torque-rate limit
+RUNS = [
+    {"robot": "two_link", "controller": "stddob", "params": {"K": 1e12}, "duration": 0.5},
+    {"robot": "two_link", "controller": "stddob", "params": {"K": 3.0}, "duration": 1.0},
+    {"robot": "two_link", "controller": "tddob", "params": {"accel": "sensor"},
+     "mhat": "constant_part", "friction": {"Fc": [0.1, 0.1], "Fv": [0.2, 0.2]},
+     "tau_limit": "none", "substeps": 10, "duration": 1.0},
+    {"robot": "two_link", "controller": "stddob", "tau_limit": "none", "duration": 3.0},
+    {"robot": "panda", "controller": "stddob", "tau_rate_limit": 60.0, "duration": 0.5},
+]
+
+
+def _run_qs(r):
+    """The configurations _explain hands the diagnosis (its rows and the final reference)."""
+    theta = r.metadata["verdict"]["predicted"]
+    rows = r.theta[:: max(1, len(r.theta) // 50)]
+    return np.vstack([rows, [theta["q"]]])
+
+
+@pytest.mark.parametrize("case", RUNS, ids=lambda c: f"{c['robot']}-{c['controller']}-"
+                         f"{c.get('params', {})}-{c.get('tau_rate_limit', '')}")
+def test_a_failing_run_s_likely_cause_is_the_oracle_s(case):
+    sc = Scenario.from_dict(case)
+    b = sc.build()
+    r = sc.run()
+    assert not r.success and "likely cause: " in r.message, r.message
+    md = r.metadata
+    want = oracle.diagnose(b.robot, md["controller"], md["plant"], _run_qs(r),
+                           md["verdict"]["predicted"], b.controller)
+    assert want and r.message.split("likely cause: ")[1] == want
+
+
+def _loops():
+    arm = Robot.from_name("two_link")
+    q = np.array([0.5, -0.3])
+    Mh = np.array([[2.4, 0.8], [0.8, 0.8]])
+    lp = LinearPlant.from_robot(arm, q, viscous=0.2, gravity="linearised")
+    bare = LinearPlant.from_robot(arm, q, gravity="linearised")
+    return [
+        (LoopSpec("stddob", Mh, 1e-3, K=1e12), lp),
+        (LoopSpec("stddob", Mh, 1e-3, K=3.0), bare),
+        (LoopSpec("stddob", Mh, 1e-3, K=2.0, D=0.5), lp),
+        (LoopSpec("tddob", Mh, 1e-3, accel="sensor"), lp),
+        (LoopSpec("tddob", Mh, 1e-3, accel="estimated", accel_cutoff=2000.0), bare),
+        (LoopSpec("dob", 3.0 * Mh, 1e-3, g=2000.0), lp),
+        (LoopSpec("pd", Mh, 2e-2, Kp=400.0, Kd=150.0), lp),
+        (LoopSpec("pd", Mh, 1e-3), lp),  # a stable loop: no cause
+    ]
+
+
+@pytest.mark.parametrize("i", range(len(_loops())))
+def test_causes_and_sensitivities_equal_the_oracle_s(i):
+    spec, plant = _loops()[i]
+    assert causes.causes(spec, plant) == oracle.causes(spec, plant)
+    # every row with its boundary (repr: NaN equals NaN, floats to the last bit)
+    assert repr(causes.sensitivities(spec, plant)) == repr(oracle.sensitivities(spec, plant))
