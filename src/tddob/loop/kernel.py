@@ -311,8 +311,8 @@ def run_kernel(arm: Arm, plant: Any, controller: Any, law: Any, reference: Any,
     while run.running:
         k0 = run.k
         ext.run_chunk(run.kernel, run.fill())
-        if bar is not None:
-            bar.update(run.k - k0)
+        if bar is not None:  # (the bar counts the n periods of the n + 1 instants)
+            bar.update(min(run.k, cfg.n) - min(k0, cfg.n))
     if bar is not None:
         bar.close()
     return run.outcome()
@@ -459,7 +459,7 @@ def _wave_size(B: int, threads: int) -> int:
 
 
 class _Progress:
-    """The batch's bar over arm-instants, shown as instants of the whole batch."""
+    """The batch's bar over arm-instants, shown as the n periods of the whole batch."""
 
     def __init__(self, bar: Any, arms: int) -> None:
         self.bar, self.arms, self.total = bar, arms, 0
@@ -467,6 +467,7 @@ class _Progress:
     def add(self, arm_instants: int) -> None:
         if self.bar is None:
             return
-        before = self.total // self.arms
+        n = self.bar.total
+        before = min(n, self.total // self.arms)
         self.total += arm_instants
-        self.bar.update(self.total // self.arms - before)
+        self.bar.update(min(n, self.total // self.arms) - before)
