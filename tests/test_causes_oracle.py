@@ -74,3 +74,51 @@ def test_causes_and_sensitivities_equal_the_oracle_s(i):
     assert causes.causes(spec, plant) == oracle.causes(spec, plant)
     # every row with its boundary (repr: NaN equals NaN, floats to the last bit)
     assert repr(causes.sensitivities(spec, plant)) == repr(oracle.sensitivities(spec, plant))
+
+
+def _fields(spec):
+    from dataclasses import fields
+
+    return repr([(f.name, getattr(spec, f.name)) for f in fields(spec)])
+
+
+@pytest.mark.parametrize("name,value", [
+    ("Kp", np.array([3.0, 4.0])), ("Kd", np.array([0.0, 2.0])), ("K", 5.0),
+    ("D", np.array([0.5, 0.0])), ("accel_cutoff", 30.0), ("g", np.array([7.0, 8.0])),
+    ("T", 2e-3), ("accel_cutoff", None)])
+def test_with_field_is_replace(name, value):
+    """LoopSpec.with_field (one field validated) gives replace's spec, field for field."""
+    from dataclasses import replace
+
+    Mh = np.array([[2.4, 0.8], [0.8, 0.8]])
+    for spec in (LoopSpec("tddob", Mh, 1e-3, accel="estimated"),
+                 LoopSpec("stddob", Mh, 1e-3, K=2.0, D=0.1)):
+        assert _fields(spec.with_field(name, value)) == _fields(replace(spec, **{name: value}))
+
+
+@pytest.mark.parametrize("name,value", [("Kp", np.array([0.0, 1.0])), ("K", -1.0),
+                                        ("T", 1e-12), ("g", np.array([np.nan, 1.0])),
+                                        ("D", np.array([1.0, 2.0, 3.0]))])
+def test_with_field_refuses_what_replace_refuses(name, value):
+    from dataclasses import replace
+
+    from tddob.errors import TddobError
+
+    spec = LoopSpec("stddob", np.array([[2.4, 0.8], [0.8, 0.8]]), 1e-3)
+    with pytest.raises(TddobError) as fast:
+        spec.with_field(name, value)
+    with pytest.raises(TddobError) as slow:
+        replace(spec, **{name: value})
+    assert type(fast.value) is type(slow.value) and str(fast.value) == str(slow.value)
+
+
+def test_with_field_on_an_mhat_its_check_would_change_is_replace():
+    """An M̂ with a subnormal entry, which the symmetrisation 0.5 M + 0.5 M^T rounds:
+    with_field takes the whole replace, whose check rounds it as a new spec's would."""
+    from dataclasses import replace
+
+    Mh = np.array([[2.0, 5e-324], [5e-324, 1.0]])
+    spec = LoopSpec("stddob", Mh, 1e-3)
+    object.__setattr__(spec, "Mhat", Mh)  # stored as given (its check would round it)
+    assert (0.5 * Mh + 0.5 * Mh.T).tobytes() != Mh.tobytes()
+    assert _fields(spec.with_field("Kp", 3.0)) == _fields(replace(spec, Kp=3.0))

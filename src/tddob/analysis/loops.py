@@ -228,22 +228,24 @@ def _memory_block(law: Any) -> slice | None:
     return None
 
 
-def _controller_blocks(spec: LoopSpec, plant: LinearPlant) -> tuple[
+def _controller_blocks(spec: LoopSpec, plant: LinearPlant, law: Any = None) -> tuple[
         np.ndarray, np.ndarray, np.ndarray, np.ndarray, list[str]]:
     """(Lx, Lc, Nx, Nc, names): :func:`controller_parts` with the applied torque u."""
-    Lx, Lc, N0x, N0c, Ec, names = controller_parts(spec, plant)
+    Lx, Lc, N0x, N0c, Ec, names = controller_parts(spec, plant, law)
     return Lx, Lc, N0x + Ec @ Lx, N0c + Ec @ Lc, names
 
 
-def controller_parts(spec: LoopSpec, plant: LinearPlant) -> tuple[
+def controller_parts(spec: LoopSpec, plant: LinearPlant, law: Any = None) -> tuple[
         np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, list[str]]:
     """(Lx, Lc, N0x, N0c, Ec, names of the controller states) of the command
     u = Lx x + Lc c and c+ = N0x x + N0c c + Ec tau_applied (tau_applied = u but for a
     held torque, :mod:`tddob.analysis.interface`), derived from the controller's LinearLaw
     with the reference at rest (q_d = q0): its
     signals are q = y, v, and a (the accelerometer reads M^-1 (u_{k-1} + H x), the ideal
-    loop closes (M + G) a = tau0 + H x)."""
-    law = controller_law(spec, plant)
+    loop closes (M + G) a = tau0 + H x). ``law``: :func:`controller_law` of (spec, plant)
+    when the caller has it already (it reads the plant's M and Kg only, not B)."""
+    if law is None:
+        law = controller_law(spec, plant)
     n, nx = plant.nv, law.nx
     M, Minv = plant.M, np.linalg.inv(plant.M)
     H = -np.hstack([plant.Kg, plant.B])  # M a = u + H x  (plant acceleration, linear part)

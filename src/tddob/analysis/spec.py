@@ -12,6 +12,7 @@ does not change the loop's eigenvalues.
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -94,18 +95,35 @@ class LoopSpec:
             n = Mh.shape[0]
             s(self, "Mhat", val.spd_matrix("Mhat", Mh, n))
         s(self, "njoints", n)
-        s(self, "T", val.sampling_time("T", self.T))
-        s(self, "Kp", val.joint_vector("Kp", self.Kp, n, minimum=0.0, strict=True))
-        s(self, "Kd", val.joint_vector("Kd", self.Kd, n, minimum=0.0))
-        s(self, "K", val.joint_vector("K", self.K, n, minimum=0.0, strict=True))
-        s(self, "D", val.joint_vector("D", self.D, n, minimum=0.0))
+        s(self, "T", _CHECKS["T"](self.T, n))
+        s(self, "Kp", _CHECKS["Kp"](self.Kp, n))
+        s(self, "Kd", _CHECKS["Kd"](self.Kd, n))
+        s(self, "K", _CHECKS["K"](self.K, n))
+        s(self, "D", _CHECKS["D"](self.D, n))
         val.choice("K_side", self.K_side, ("left", "right"))
         val.choice("accel", self.accel, ACCEL_SOURCES)
         val.choice("estimator", self.estimator, _ESTIMATORS)
         if self.accel_cutoff is not None:
-            s(self, "accel_cutoff", val.joint_vector("accel_cutoff", self.accel_cutoff, n,
-                                                     minimum=0.0, strict=True))
-        s(self, "g", val.joint_vector("g", self.g, n, minimum=0.0, strict=True))
+            s(self, "accel_cutoff", _CHECKS["accel_cutoff"](self.accel_cutoff, n))
+        s(self, "g", _CHECKS["g"](self.g, n))
+
+    def with_field(self, name: str, value: Any) -> LoopSpec:
+        """``dataclasses.replace(self, **{name: value})`` for one of the numeric fields
+        ``Kp, Kd, K, D, accel_cutoff, g, T`` (not None), validating that field alone: the
+        same spec, the same error (the other fields passed their checks when this spec was
+        made, and each check returns its own output unchanged, M̂'s symmetrisation too,
+        verified here; where it would not be, the whole replace runs). A fifth of
+        replace's cost (the diagnosis varies one field at a time, hundreds of times)."""
+        from dataclasses import replace
+
+        Mh = self.Mhat
+        if name not in _CHECKS or value is None or (
+                Mh is not None and (0.5 * Mh + 0.5 * Mh.T).tobytes() != Mh.tobytes()):
+            return replace(self, **{name: value})
+        checked = _CHECKS[name](value, self.nv)
+        new = copy.copy(self)
+        object.__setattr__(new, name, checked)
+        return new
 
     @property
     def nv(self) -> int:
@@ -133,6 +151,19 @@ class LoopSpec:
                 "estimator": self.estimator,
                 "accel_cutoff": None if ac is None else np.asarray(ac).tolist(),
                 "g": np.asarray(self.g).tolist()}
+
+
+#: the checks of LoopSpec's numeric fields (value, nv) -> the stored value
+_CHECKS: dict[str, Any] = {
+    "T": lambda v, n: val.sampling_time("T", v),
+    "Kp": lambda v, n: val.joint_vector("Kp", v, n, minimum=0.0, strict=True),
+    "Kd": lambda v, n: val.joint_vector("Kd", v, n, minimum=0.0),
+    "K": lambda v, n: val.joint_vector("K", v, n, minimum=0.0, strict=True),
+    "D": lambda v, n: val.joint_vector("D", v, n, minimum=0.0),
+    "accel_cutoff": lambda v, n: val.joint_vector("accel_cutoff", v, n, minimum=0.0,
+                                                  strict=True),
+    "g": lambda v, n: val.joint_vector("g", v, n, minimum=0.0, strict=True),
+}
 
 
 def _is_oracle(name: str) -> bool:

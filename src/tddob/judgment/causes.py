@@ -45,9 +45,10 @@ _ABSOLUTE = np.logspace(-3, 4, 15)
 _ZOH: dict[tuple[int, float], tuple[Any, np.ndarray, np.ndarray]] = {}
 
 
-def _growth(spec: Any, plant: Any) -> float:
+def _growth(spec: Any, plant: Any, law: Any = None) -> float:
     """The dominant growth rate [1/s] of the exact discrete loop (the plant's ZOH map
-    cached per (plant, T): a scan over controller parameters discretises once)."""
+    cached per (plant, T): a scan over controller parameters discretises once); ``law``
+    the controller's law at (spec, plant) when known (:func:`_Loop.at`)."""
     from tddob.analysis.integrators import _close
     from tddob.analysis.loops import _controller_blocks, discretize
 
@@ -57,7 +58,7 @@ def _growth(spec: Any, plant: Any) -> float:
         if len(_ZOH) > 64:
             _ZOH.clear()
         hit = _ZOH[key] = (plant, *discretize(plant, spec.T))
-    A = _close(hit[1], hit[2], _controller_blocks(spec, plant)[:4])
+    A = _close(hit[1], hit[2], _controller_blocks(spec, plant, law)[:4])
     rho = float(np.max(np.abs(np.linalg.eigvals(A))))
     return math.log(rho) / float(spec.T) if rho > 0 else -math.inf
 
@@ -85,7 +86,7 @@ def _knobs(spec: Any, plant: Any) -> list[tuple[str, float, Any]]:
 
         def set_(x: float, cur: np.ndarray = cur, base: float = base) -> tuple[Any, Any]:
             val = cur * (x / base) if base > 0 else np.full_like(cur, x)
-            return replace(spec, **{name: val}), plant
+            return _replaced(spec, name, val), plant
         out.append((name, base, set_))
 
     field("Kp")
@@ -93,7 +94,7 @@ def _knobs(spec: Any, plant: Any) -> list[tuple[str, float, Any]]:
     if spec.Mhat is not None:
         Mh = np.asarray(spec.Mhat, dtype=float)
         out.append(("alpha (M̂ scale)", 1.0, lambda x: (replace(spec, Mhat=x * Mh), plant)))
-    out.append(("T", float(spec.T), lambda x: (replace(spec, T=x), plant)))
+    out.append(("T", float(spec.T), lambda x: (_replaced(spec, "T", x), plant)))
     for name in ("K", "D", "g", "accel_cutoff"):
         if name in own and getattr(spec, name) is not None:
             field(name)
@@ -103,6 +104,21 @@ def _knobs(spec: Any, plant: Any) -> list[tuple[str, float, Any]]:
                 lambda x: (spec, plant.with_viscous(b * (x / bmax) if bmax > 0
                                                     else np.full_like(b, x)))))
     return out
+
+
+def _replaced(spec: Any, name: str, value: Any) -> Any:
+    """replace(spec, name=value): a LoopSpec validates the one field alone
+    (:meth:`tddob.analysis.LoopSpec.with_field`: the same spec, a fifth of the cost)."""
+    from tddob.analysis.spec import LoopSpec
+
+    if type(spec) is LoopSpec:
+        return spec.with_field(name, value)
+    return replace(spec, **{name: value})
+
+
+def _same(a: np.ndarray, b: np.ndarray) -> bool:
+    """a and b equal bit for bit (a -0.0 is not a 0.0)."""
+    return a.shape == b.shape and a.dtype == b.dtype and a.tobytes() == b.tobytes()
 
 
 class _Loop:
@@ -118,6 +134,7 @@ class _Loop:
         self.g0 = _growth(spec, plant)
         self.knobs = _knobs(spec, plant)
         self._memo: dict[tuple[str, float], float] = {}
+        self._law_at: Any = None
 
     def at(self, k: int, x: float) -> float:
         """The growth [1/s] with parameter k at x (NaN: a value the law refuses)."""
@@ -125,11 +142,24 @@ class _Loop:
         g = self._memo.get((name, x))
         if g is None:
             try:
-                g = _growth(*setter(x))
+                spec, plant = setter(x)
+                g = _growth(spec, plant, self._law(plant) if spec is self.spec else None)
             except Exception:  # a value the law refuses (T below MIN_T, ...): no loop
                 g = math.nan
             self._memo[(name, x)] = g
         return g
+
+    def _law(self, plant: Any) -> Any:
+        """The controller's law with this loop's spec at ``plant`` (a change of the plant's
+        viscous friction keeps it: the law reads the plant's M and Kg only), built once;
+        None where the plant's M or Kg differ from this loop's."""
+        from tddob.analysis.loops import controller_law
+
+        if not (_same(plant.M, self.plant.M) and _same(plant.Kg, self.plant.Kg)):
+            return None
+        if self._law_at is None:
+            self._law_at = controller_law(self.spec, self.plant)
+        return self._law_at
 
     def candidates(self, k: int) -> np.ndarray:
         """The values scanned for parameter k's boundary, in the scan's order."""
