@@ -15,6 +15,15 @@ from tddob.judgment import causes
 from tddob.model.robot import Robot
 from tddob.scenario import Scenario
 
+
+@pytest.fixture(autouse=True)
+def _fresh():
+    """Each test diagnoses anew (a remembered text would hide the fast form's own)."""
+    causes._CAUSES.clear()
+    yield
+    causes._CAUSES.clear()
+
+
 #: failing runs: saturated with a combined remedy (K = 1e12), chattering with the
 #: nearest remedy beyond the top three (K = 3), diverged TD DOB (eq. 24's M̂, with the
 #: TDE condition over the run's configurations), growing without limits (D, b at zero),
@@ -122,3 +131,26 @@ def test_with_field_on_an_mhat_its_check_would_change_is_replace():
     object.__setattr__(spec, "Mhat", Mh)  # stored as given (its check would round it)
     assert (0.5 * Mh + 0.5 * Mh.T).tobytes() != Mh.tobytes()
     assert _fields(spec.with_field("Kp", 3.0)) == _fields(replace(spec, Kp=3.0))
+
+
+def test_a_diagnosis_is_remembered_by_its_loop_s_content(monkeypatch):
+    """The same loop (a new but equal spec and plant, another q0 and label) is diagnosed
+    once; a plant with other viscous friction, or the registry holding another entry for
+    the controller, is diagnosed again; every text is the oracle's."""
+    from dataclasses import replace
+
+    from tddob.controllers import CONTROLLERS
+
+    causes._CAUSES.clear()
+    calls = []
+    real = causes._causes
+    monkeypatch.setattr(causes, "_causes", lambda *a: calls.append(a) or real(*a))
+    spec, plant = _loops()[1]
+    first = causes.causes(spec, plant)
+    again = causes.causes(replace(spec), replace(plant, q0=np.zeros(2), label="other"))
+    assert first == again == oracle.causes(spec, plant) and len(calls) == 1
+    other = plant.with_viscous(0.3)
+    assert causes.causes(spec, other) == oracle.causes(spec, other) != first
+    assert len(calls) == 2
+    monkeypatch.setitem(CONTROLLERS, "stddob", replace(CONTROLLERS["stddob"]))
+    assert causes.causes(spec, plant) == first and len(calls) == 3

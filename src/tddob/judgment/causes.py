@@ -271,10 +271,56 @@ def _fmt(x: float) -> str:
     return f"{x:.3g}"
 
 
+#: the last diagnoses by their loop's content (:func:`_loop_key`): (the registry entry
+#: of the spec's controller, the text)
+_CAUSES: dict[bytes, tuple[Any, str]] = {}
+_CAUSES_MAX = 64
+
+
 def causes(spec: Any, plant: Any, *, top: int = 3) -> str:
     """One line: the parameters that move the unstable eigenvalue most, each with its
-    boundary and verified remedy ('' when the loop is stable). The boundaries beyond the
-    ``top`` rows are sought only while none has a remedy (the nearest one is named)."""
+    boundary and verified remedy ('' when the loop is stable). Remembered by the loop's
+    content (a LoopSpec's fields, the plant's M, B and Kg: all the text reads) while the
+    registry holds the same entry for its controller, so that repeats, seeds, sensor and
+    interface settings of one loop diagnose it once."""
+    from tddob.controllers import CONTROLLERS
+
+    key = _loop_key(spec, plant, top)
+    info = None if key is None else CONTROLLERS.get(spec.controller)
+    hit = None if key is None else _CAUSES.get(key)
+    if hit is not None and hit[0] is info:
+        return hit[1]
+    text = _causes(spec, plant, top)
+    if key is not None:
+        if len(_CAUSES) >= _CAUSES_MAX:
+            _CAUSES.pop(next(iter(_CAUSES)))
+        _CAUSES[key] = (info, text)
+    return text
+
+
+def _loop_key(spec: Any, plant: Any, top: int) -> bytes | None:
+    """The pickle of everything :func:`_causes` reads of (spec, plant): a LoopSpec's
+    fields (its params too) and a LinearPlant's M, B, Kg (not its q0 and label); equal
+    only for equal content (arrays by dtype, shape and bytes). None for anything else (a
+    registered law's controller object) or what pickle cannot write: not remembered."""
+    import pickle
+    from dataclasses import fields as dc_fields
+
+    from tddob.analysis.loops import LinearPlant
+    from tddob.analysis.spec import LoopSpec
+
+    if type(spec) is not LoopSpec or type(plant) is not LinearPlant:
+        return None
+    try:
+        return pickle.dumps(([getattr(spec, f.name) for f in dc_fields(spec)],
+                             plant.M, plant.B, plant.Kg, top), protocol=5)
+    except Exception:  # noqa: BLE001 - a value pickle cannot write: computed each time
+        return None
+
+
+def _causes(spec: Any, plant: Any, top: int) -> str:
+    """:func:`causes`, computed. The boundaries beyond the ``top`` rows are sought only
+    while none has a remedy (the nearest one is named)."""
     loop = _Loop(spec, plant)
     g0 = loop.g0
     if not (g0 >= 0):
