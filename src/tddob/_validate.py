@@ -96,7 +96,7 @@ def finite_array(name: str, value: Any, shape: tuple[int, ...] | None = None) ->
         raise ConfigError(f"{name}: expected an array of numbers, got {_short(value)}") from None
     if shape is not None and arr.shape != shape:
         raise ShapeError(f"{name}: expected shape {shape}, got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
+    if not np.isfinite(arr).all():  # the method: np.all's wrapper is most of its cost
         raise ConfigError(f"{name}: expected finite values, got {_short(arr.tolist())}")
     return arr
 
@@ -179,7 +179,7 @@ def joint_vector(name: str, value: Any, nv: int, *, minimum: float | None = None
         raise ShapeError(f"{name}: expected a scalar or shape ({nv},), got shape {arr.shape}")
     if minimum is not None:
         bad = arr <= minimum if strict else arr < minimum
-        if np.any(bad):
+        if bad.any():
             op = ">" if strict else ">="
             raise ConfigError(f"{name}: expected every entry {op} {minimum}, got {arr.tolist()}")
     arr.setflags(write=False)
@@ -191,10 +191,10 @@ def spd_matrix(name: str, value: Any, n: int, *, rtol: float = 1e-9) -> np.ndarr
     arr = finite_array(name, value)
     if arr.shape != (n, n):
         raise ShapeError(f"{name}: expected shape ({n}, {n}), got {arr.shape}")
-    scale = max(float(np.max(np.abs(arr))), 1e-300)
+    scale = max(float(np.abs(arr).max()), 1e-300)
     if scale > 1e100:  # its products (M^-1 M̂, pencils, gains) would overflow
         raise ConfigError(f"{name}: expected entries below 1e100 in magnitude, got {scale:.3g}")
-    asym = float(np.max(np.abs(arr - arr.T)))
+    asym = float(np.abs(arr - arr.T).max())
     if asym > rtol * scale:
         raise ConfigError(f"{name}: expected a symmetric matrix, got max |M - M^T| = {asym:.3g}")
     sym = 0.5 * arr + 0.5 * arr.T  # (arr + arr.T) / 2 overflows for entries near 1e308

@@ -59,7 +59,7 @@ def _growth(spec: Any, plant: Any, law: Any = None) -> float:
             _ZOH.clear()
         hit = _ZOH[key] = (plant, *discretize(plant, spec.T))
     A = _close(hit[1], hit[2], _controller_blocks(spec, plant, law)[:4])
-    rho = float(np.max(np.abs(np.linalg.eigvals(A))))
+    rho = float(np.abs(np.linalg.eigvals(A)).max())
     return math.log(rho) / float(spec.T) if rho > 0 else -math.inf
 
 
