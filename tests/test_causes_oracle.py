@@ -94,7 +94,8 @@ def _fields(spec):
 @pytest.mark.parametrize("name,value", [
     ("Kp", np.array([3.0, 4.0])), ("Kd", np.array([0.0, 2.0])), ("K", 5.0),
     ("D", np.array([0.5, 0.0])), ("accel_cutoff", 30.0), ("g", np.array([7.0, 8.0])),
-    ("T", 2e-3), ("accel_cutoff", None)])
+    ("T", 2e-3), ("accel_cutoff", None), ("Mhat", np.array([[3.0, 0.5], [0.5, 1.0]])),
+    ("Mhat", np.array([[3.0, 0.5], [0.5 + 1e-12, 1.0]]))])
 def test_with_field_is_replace(name, value):
     """LoopSpec.with_field (one field validated) gives replace's spec, field for field."""
     from dataclasses import replace
@@ -107,7 +108,10 @@ def test_with_field_is_replace(name, value):
 
 @pytest.mark.parametrize("name,value", [("Kp", np.array([0.0, 1.0])), ("K", -1.0),
                                         ("T", 1e-12), ("g", np.array([np.nan, 1.0])),
-                                        ("D", np.array([1.0, 2.0, 3.0]))])
+                                        ("D", np.array([1.0, 2.0, 3.0])),
+                                        ("Mhat", -np.eye(2)), ("Mhat", np.eye(3)),
+                                        ("Mhat", np.ones((2, 2, 2))),
+                                        ("Mhat", [[1.0, np.inf], [np.inf, 1.0]])])
 def test_with_field_refuses_what_replace_refuses(name, value):
     from dataclasses import replace
 

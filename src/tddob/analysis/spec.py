@@ -88,12 +88,8 @@ class LoopSpec:
                                   "inertia estimate (nv, nv), got None")
             n = val.joint_count("nv", self.njoints)
         else:
-            Mh = np.atleast_2d(val.finite_array("Mhat", self.Mhat))
-            if Mh.ndim != 2:
-                raise ShapeError(f"Mhat: expected one (nv, nv) matrix (analyse one arm at a "
-                                 f"time), got shape {Mh.shape}")
-            n = Mh.shape[0]
-            s(self, "Mhat", val.spd_matrix("Mhat", Mh, n))
+            s(self, "Mhat", _check_mhat(self.Mhat))
+            n = self.Mhat.shape[0]
         s(self, "njoints", n)
         s(self, "T", _CHECKS["T"](self.T, n))
         s(self, "Kp", _CHECKS["Kp"](self.Kp, n))
@@ -109,18 +105,30 @@ class LoopSpec:
 
     def with_field(self, name: str, value: Any) -> LoopSpec:
         """``dataclasses.replace(self, **{name: value})`` for one of the numeric fields
-        ``Kp, Kd, K, D, accel_cutoff, g, T`` (not None), validating that field alone: the
-        same spec, the same error (the other fields passed their checks when this spec was
-        made, and each check returns its own output unchanged, M̂'s symmetrisation too,
-        verified here; where it would not be, the whole replace runs). A fifth of
-        replace's cost (the diagnosis varies one field at a time, hundreds of times)."""
+        ``Kp, Kd, K, D, accel_cutoff, g, T, Mhat`` (not None), validating that field alone:
+        the same spec, the same error (the other fields passed their checks when this spec
+        was made, and each check returns its own output unchanged, M̂'s symmetrisation
+        too, verified here; where it would not be, or a new M̂ has another size, or the
+        controller left the registry, the whole replace runs). A fifth of replace's cost
+        (the diagnosis varies one field at a time, hundreds of times)."""
         from dataclasses import replace
 
+        from tddob.controllers import CONTROLLERS
+
         Mh = self.Mhat
-        if name not in _CHECKS or value is None or (
-                Mh is not None and (0.5 * Mh + 0.5 * Mh.T).tobytes() != Mh.tobytes()):
+        if (name not in _CHECKS and name != "Mhat") or value is None or (
+                self.controller not in CONTROLLERS) or (
+                name != "Mhat" and Mh is not None
+                and (0.5 * Mh + 0.5 * Mh.T).tobytes() != Mh.tobytes()):
             return replace(self, **{name: value})
-        checked = _CHECKS[name](value, self.nv)
+        if name == "Mhat":
+            if Mh is None:
+                return replace(self, **{name: value})
+            checked = _check_mhat(value)
+            if checked.shape != Mh.shape:
+                return replace(self, **{name: value})
+        else:
+            checked = _CHECKS[name](value, self.nv)
         new = copy.copy(self)
         object.__setattr__(new, name, checked)
         return new
@@ -151,6 +159,15 @@ class LoopSpec:
                 "estimator": self.estimator,
                 "accel_cutoff": None if ac is None else np.asarray(ac).tolist(),
                 "g": np.asarray(self.g).tolist()}
+
+
+def _check_mhat(value: Any) -> np.ndarray:
+    """LoopSpec's M̂: one SPD (n, n) matrix, exactly symmetrised (read-only)."""
+    Mh = np.atleast_2d(val.finite_array("Mhat", value))
+    if Mh.ndim != 2:
+        raise ShapeError(f"Mhat: expected one (nv, nv) matrix (analyse one arm at a "
+                         f"time), got shape {Mh.shape}")
+    return val.spd_matrix("Mhat", Mh, Mh.shape[0])
 
 
 #: the checks of LoopSpec's numeric fields (value, nv) -> the stored value

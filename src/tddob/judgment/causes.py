@@ -93,7 +93,8 @@ def _knobs(spec: Any, plant: Any) -> list[tuple[str, float, Any]]:
     field("Kd")
     if spec.Mhat is not None:
         Mh = np.asarray(spec.Mhat, dtype=float)
-        out.append(("alpha (M̂ scale)", 1.0, lambda x: (replace(spec, Mhat=x * Mh), plant)))
+        out.append(("alpha (M̂ scale)", 1.0,
+                    lambda x: (_replaced(spec, "Mhat", x * Mh), plant)))
     out.append(("T", float(spec.T), lambda x: (_replaced(spec, "T", x), plant)))
     for name in ("K", "D", "g", "accel_cutoff"):
         if name in own and getattr(spec, name) is not None:
@@ -293,7 +294,10 @@ def causes(spec: Any, plant: Any, *, top: int = 3) -> str:
     text = _causes(spec, plant, top)
     if key is not None:
         if len(_CAUSES) >= _CAUSES_MAX:
-            _CAUSES.pop(next(iter(_CAUSES)))
+            try:  # the oldest (another thread may have taken it)
+                _CAUSES.pop(next(iter(_CAUSES)))
+            except (KeyError, RuntimeError, StopIteration):
+                pass
         _CAUSES[key] = (info, text)
     return text
 
