@@ -424,14 +424,14 @@ def _run_pooled(ext: Any, s: Any, make: Callable[..., KernelArm], rows: int, siz
     """Every arm's whole run at once on the kernel's worker threads (``ext.Pool``), wave
     by wave (``size`` arms): this thread fills a wave's inputs and queues it while the
     workers run the waves before it, and hands each finished arm to ``done`` (its inputs
-    are then released; at most two waves are queued ahead)."""
+    are then released: at most two waves' inputs are alive, one running, one queued)."""
     keys = [_ref_key(ref) for ref in s.rlist]
     runs: list[Any] = [None] * s.nB
     pool = ext.Pool(s.threads, rows)
     queued = finished = 0
     try:
         while finished < s.nB:
-            if queued < s.nB and queued - finished < 2 * size:  # the workers' next wave
+            if queued < s.nB and queued - finished <= size:  # the workers' next wave
                 wave = range(queued, min(s.nB, queued + size))
                 refs: dict[Any, np.ndarray] = {}
                 for b in wave:
