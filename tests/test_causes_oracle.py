@@ -158,3 +158,22 @@ def test_a_diagnosis_is_remembered_by_its_loop_s_content(monkeypatch):
     assert len(calls) == 2
     monkeypatch.setitem(CONTROLLERS, "stddob", replace(CONTROLLERS["stddob"]))
     assert causes.causes(spec, plant) == first and len(calls) == 3
+
+
+def test_the_scan_s_first_stable_value_in_distance_order_is_the_whole_scan_s_pick():
+    """The lazy scan's pick (the first stable candidate in the order of the whole scan's
+    distances |ln(c / value)|, ties to the lower index) is the old pick (argmin of the
+    distances over the stable candidates only), for any set of stable candidates: the
+    distance of a candidate does not depend on which others are in the array."""
+    rng = np.random.default_rng(0)
+    for trial in range(3000):
+        value = float(10 ** rng.uniform(-14, 14)) if trial % 3 else float(
+            rng.choice([1.0, 80.0, 40.0, 1e-3, 1e12, 2.0, 3.0]))
+        cands = value * causes._FACTORS
+        if trial % 5 == 0:
+            cands = cands[cands <= value * 10]
+        ok = np.sort(rng.choice(cands.size, size=rng.integers(1, cands.size + 1),
+                                replace=False))
+        old = ok[np.argmin(np.abs(np.log(cands[ok] / value)))]
+        order = np.argsort(np.abs(np.log(cands / value)), kind="stable")
+        assert next(int(j) for j in order if j in set(ok.tolist())) == old
