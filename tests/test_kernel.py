@@ -361,12 +361,16 @@ def test_kernel_runs_the_panda_behind_its_interface() -> None:
         return build("stddob", nv=panda.nv, Mhat=np.diag(np.full(panda.nv, 0.5)), T=T,
                      Kp=100.0, Kd=20.0)
 
-    kw = dict(duration=0.06, q0=q0, seed=1, substeps=1, check_reference="ignore")
+    # 40 ms: the rate-limited relay amplifies rounding, ~10x per 20 ms here (the residual
+    # in a is 1e-13 of its scale at 40 ms, 9e-13 at 60 ms: too close to the tolerance for
+    # another CPU's BLAS kernels in the reference loop)
+    kw = dict(duration=0.04, q0=q0, seed=1, substeps=1, check_reference="ignore")
     slow = simulate(plant, make(), ref, loop="reference", **kw)
     fast = simulate(plant, make(), ref, loop="kernel", **kw)
     assert_same(fast, slow)
     assert fast.metadata["interface"] == slow.metadata["interface"]
-    assert slow.metadata["interface"]["rate_limited_instants"] > 0
+    iface = slow.metadata["interface"]
+    assert iface["rate_limited_instants"] > 0 and iface["missed_instants"] > 0
 
 
 @needs_kernel
