@@ -177,3 +177,31 @@ def test_the_scan_s_first_stable_value_in_distance_order_is_the_whole_scan_s_pic
         old = ok[np.argmin(np.abs(np.log(cands[ok] / value)))]
         order = np.argsort(np.abs(np.log(cands / value)), kind="stable")
         assert next(int(j) for j in order if j in set(ok.tolist())) == old
+
+
+@pytest.mark.parametrize("b", [0.0, 0.3, np.array([0.1, 2.0]), 1e149])
+def test_with_viscous_is_replace(b):
+    """LinearPlant.with_viscous (B's check alone) gives replace's plant, field for field."""
+    from dataclasses import replace
+
+    from tddob import _validate as val
+
+    plant = LinearPlant.from_robot(Robot.from_name("two_link"), [0.5, -0.3], viscous=0.2,
+                                   gravity="linearised")
+    slow = replace(plant, B=np.diag(val.joint_vector("b", b, 2, minimum=0.0)))
+    assert _fields(plant.with_viscous(b)) == _fields(slow)
+
+
+@pytest.mark.parametrize("b", [-1.0, 1e200, np.nan, np.array([1.0, 2.0, 3.0])])
+def test_with_viscous_refuses_what_replace_refuses(b):
+    from dataclasses import replace
+
+    from tddob import _validate as val
+    from tddob.errors import TddobError
+
+    plant = LinearPlant.from_robot(Robot.from_name("two_link"), [0.5, -0.3])
+    with pytest.raises(TddobError) as fast:
+        plant.with_viscous(b)
+    with pytest.raises(TddobError) as slow:
+        replace(plant, B=np.diag(val.joint_vector("b", b, 2, minimum=0.0)))
+    assert type(fast.value) is type(slow.value) and str(fast.value) == str(slow.value)

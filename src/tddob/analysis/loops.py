@@ -24,6 +24,7 @@ controller are listed in ``docs/analysis.md``; they are those of ``tddob.control
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Any
@@ -74,16 +75,9 @@ class LinearPlant:
         M = np.atleast_2d(np.asarray(self.M, dtype=float))
         n = M.shape[0]
         object.__setattr__(self, "M", val.spd_matrix("M", M, n))
-        B = val.finite_array("B", np.atleast_2d(np.asarray(self.B, dtype=float)), (n, n))
-        if np.max(np.abs(B)) > 1e150:  # beyond this its products (B + B^T, M^-1 B T) overflow
-            raise ConfigError(f"B: the viscous friction is absurdly large (max |B| = "
-                              f"{float(np.max(np.abs(B))):.3g}; expected <= 1e150)")
-        if np.min(np.linalg.eigvalsh(0.5 * (B + B.T))) < -1e-12 * max(1.0, np.abs(B).max()):
-            raise ConfigError(f"B: expected a positive semi-definite viscous matrix, "
-                              f"got {B.tolist()}")
+        B = _check_viscous(self.B, n)
         Kg = val.finite_array("Kg", np.atleast_2d(np.asarray(self.Kg, dtype=float)), (n, n))
-        for a in (B, Kg):
-            a.setflags(write=False)
+        Kg.setflags(write=False)
         object.__setattr__(self, "B", B)
         object.__setattr__(self, "Kg", Kg)
         if self.q0 is not None:
@@ -123,8 +117,30 @@ class LinearPlant:
         return cls(M, np.diag(b), Kg, q0=theta, label=f"{robot.name} ({gravity} gravity)")
 
     def with_viscous(self, b: Any) -> LinearPlant:
-        """The same plant with viscous friction b (scalar or (nv,)) on every joint."""
-        return replace(self, B=np.diag(val.joint_vector("b", b, self.nv, minimum=0.0)))
+        """The same plant with viscous friction b (scalar or (nv,)) on every joint: what
+        ``replace(self, B=diag(b))`` gives, with B's check alone (the other fields passed
+        theirs when this plant was made and each returns its own output unchanged, M's
+        symmetrisation verified here bit for bit; else the whole replace runs)."""
+        B = np.diag(val.joint_vector("b", b, self.nv, minimum=0.0))
+        M = self.M
+        if (0.5 * M + 0.5 * M.T).tobytes() != M.tobytes():
+            return replace(self, B=B)
+        new = copy.copy(self)
+        object.__setattr__(new, "B", _check_viscous(B, self.nv))
+        return new
+
+
+def _check_viscous(value: Any, n: int) -> np.ndarray:
+    """LinearPlant's B: finite (n, n), at most 1e150, positive semi-definite; read-only."""
+    B = val.finite_array("B", np.atleast_2d(np.asarray(value, dtype=float)), (n, n))
+    if np.max(np.abs(B)) > 1e150:  # beyond this its products (B + B^T, M^-1 B T) overflow
+        raise ConfigError(f"B: the viscous friction is absurdly large (max |B| = "
+                          f"{float(np.max(np.abs(B))):.3g}; expected <= 1e150)")
+    if np.min(np.linalg.eigvalsh(0.5 * (B + B.T))) < -1e-12 * max(1.0, np.abs(B).max()):
+        raise ConfigError(f"B: expected a positive semi-definite viscous matrix, "
+                          f"got {B.tolist()}")
+    B.setflags(write=False)
+    return B
 
 
 def gravity_stiffness(robot: Robot, q: Any, *, method: str = "analytic",
