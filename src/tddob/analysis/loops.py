@@ -251,6 +251,27 @@ def _controller_blocks(spec: LoopSpec, plant: LinearPlant, law: Any = None) -> t
     return Lx, Lc, N0x + Ec @ Lx, N0c + Ec @ Lc, names
 
 
+#: per plant object, the last few: (plant, M^-1, H = -[Kg, B], M^-1 H), read-only
+_PLANT_PARTS: dict[int, tuple[LinearPlant, np.ndarray, np.ndarray, np.ndarray]] = {}
+
+
+def _plant_parts(plant: LinearPlant) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(M^-1, H, M^-1 H) of ``plant`` (M a = u + H x), computed once per plant object (a
+    scan over a controller's parameters closes the same plant hundreds of times)."""
+    hit = _PLANT_PARTS.get(id(plant))
+    if hit is not None and hit[0] is plant:
+        return hit[1], hit[2], hit[3]
+    Minv = np.linalg.inv(plant.M)
+    H = -np.hstack([plant.Kg, plant.B])
+    MinvH = Minv @ H
+    for a in (Minv, H, MinvH):
+        a.setflags(write=False)
+    if len(_PLANT_PARTS) >= 16:
+        _PLANT_PARTS.clear()
+    _PLANT_PARTS[id(plant)] = (plant, Minv, H, MinvH)
+    return Minv, H, MinvH
+
+
 def controller_parts(spec: LoopSpec, plant: LinearPlant, law: Any = None) -> tuple[
         np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, list[str]]:
     """(Lx, Lc, N0x, N0c, Ec, names of the controller states) of the command
@@ -263,8 +284,8 @@ def controller_parts(spec: LoopSpec, plant: LinearPlant, law: Any = None) -> tup
     if law is None:
         law = controller_law(spec, plant)
     n, nx = plant.nv, law.nx
-    M, Minv = plant.M, np.linalg.inv(plant.M)
-    H = -np.hstack([plant.Kg, plant.B])  # M a = u + H x  (plant acceleration, linear part)
+    M = plant.M
+    Minv, H, MinvH = _plant_parts(plant)  # M a = u + H x  (plant acceleration, linear part)
     cq, cv, ca = (law.signal_columns(s) for s in ("q", "v", "a"))
     mem = _memory_block(law) if law.acceleration == "sensor" else None
     extra = n if law.acceleration == "sensor" and mem is None else 0  # a state p = u_{k-1}
@@ -273,7 +294,7 @@ def controller_parts(spec: LoopSpec, plant: LinearPlant, law: Any = None) -> tup
     # a = Ax x + Ac c (z = [x; c]); zero when the law reads no accelerometer
     Ax, Ac = np.zeros((n, 2 * n)), np.zeros((n, nc))
     if law.acceleration == "sensor":
-        Ax = Minv @ H
+        Ax = MinvH
         Pc = np.zeros((n, nc))
         if mem is not None:
             Pc[:, mem] = np.eye(n)
