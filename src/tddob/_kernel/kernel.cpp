@@ -294,7 +294,7 @@ struct Arm {
   Eigen::Map<Eigen::Matrix<int64_t, Eigen::Dynamic, 1>> counters;  // [next instant k,
   // logged rows, ideal-loop saturations, stopped (1 diverged, 2 done), first saturated k]
   MapM ref, dist, noise;  // (rows, 3nv), (rows * evaluations, nv), (rows, noise columns)
-  MapM block, dhat;       // the log: (log rows, 10 nv), (log rows, ny - nv)
+  MapM block, dhat;       // the log: (10 log rows, nv) field-major, (log rows, ny - nv)
   MapV times;
   MapV g_prev;  // the drive's g(q_{k-1}) (g(q_0) before the run)
   Eigen::Map<Eigen::Matrix<uint8_t, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>>
@@ -325,8 +325,10 @@ struct Arm {
     need(!c.disturbance || (dist.cols() == n && dist.rows() >= ref.rows() * evaluations()),
          "dist must have a row per evaluation time of every instant");
     need(noise.rows() >= ref.rows(), "noise must have a row per instant");
-    need(block.cols() == 10 * n && times.size() == block.rows(), "the log's shape");
-    need(!c.has_dhat || (dhat.rows() == block.rows() && dhat.cols() == c.D.rows() - n),
+    need((block.cols() == n && block.rows() == 10 * times.size()) ||
+             (block.cols() == 10 * n && block.rows() == times.size()),
+         "the log's shape");
+    need(!c.has_dhat || (dhat.rows() == times.size() && dhat.cols() == c.D.rows() - n),
          "the d_hat log's shape");
     need(g_prev.size() == n, "g_prev must have nv entries");
     const bool drive = c.rate_step.size() || c.missed.size();
@@ -591,16 +593,22 @@ void log_row(Run &s, double t, Index i) {
   const Work &w = s.w;
   const Index n = s.theta.size();
   const Index row = static_cast<Index>(s.counters[1]);
-  s.times[row] = t;
-  auto r = s.block.row(row);
-  r.segment(0, n) = s.theta.transpose();
-  r.segment(n, n) = s.v.transpose();
-  r.segment(2 * n, n) = w.a.transpose();
-  r.segment(3 * n, n) = w.tau_cmd.transpose();
-  r.segment(4 * n, n) = w.tau_app.transpose();
-  r.segment(5 * n, 3 * n) = s.ref.row(i);
-  r.segment(8 * n, n) = w.f.transpose();
-  r.segment(9 * n, n) = w.d.transpose();
+  const Index L = s.times.size();  // the log is field-major: field f of row `row` is
+  s.times[row] = t;                // the block's row f L + row (each field contiguous)
+  const bool by_field = s.block.cols() == n;  // (else rows: field f at columns f n ..)
+  auto field = [&](Index f) {
+    return by_field ? s.block.block(f * L + row, 0, 1, n) : s.block.block(row, f * n, 1, n);
+  };
+  field(0) = s.theta.transpose();
+  field(1) = s.v.transpose();
+  field(2) = w.a.transpose();
+  field(3) = w.tau_cmd.transpose();
+  field(4) = w.tau_app.transpose();
+  field(5) = s.ref.row(i).segment(0, n);
+  field(6) = s.ref.row(i).segment(n, n);
+  field(7) = s.ref.row(i).segment(2 * n, n);
+  field(8) = w.f.transpose();
+  field(9) = w.d.transpose();
   if (s.c.has_dhat) s.dhat.row(row) = w.dhat.transpose();
   s.counters[1] += 1;
 }

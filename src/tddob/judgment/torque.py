@@ -40,7 +40,7 @@ def torque_evidence(t: np.ndarray, tau: np.ndarray, tau_cmd: np.ndarray | None,
                     centres: np.ndarray | None = None) -> dict[str, Any]:
     """The torque's numbers over rows [start, N) cut at ``edges`` (relative to start);
     ``centres``: the pieces' mean instants (:func:`piece_centres`), when already known."""
-    # one contiguous copy of the window: a Result's columns are strided views of its log
+    # the window contiguous (a simulated Result's arrays are already: no copy then)
     tau = np.ascontiguousarray(np.asarray(tau, dtype=float)[start:])
     n, nv = tau.shape
     lim = None if limit is None else np.broadcast_to(np.asarray(limit, dtype=float), (nv,))

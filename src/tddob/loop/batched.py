@@ -482,7 +482,8 @@ class _Batch:
         self.limited = np.zeros((cfg.n + 1, nB, nv), dtype=bool) if self.drive_on else None
         self.grav_arms = [b for b, p in enumerate(plist) if p.interface.drive_gravity]
         self.GR, self.GP = np.zeros((nB, nv)), np.zeros((nB, nv))  # g(q_k), g(q_{k-1})
-        self.logbook = Log(cfg.n_rows, nv, (nB,), d_hat=True, order=_W_FIELDS)
+        self.logbook = Log(cfg.n_rows, nv, (nB,), d_hat=True, order=_W_FIELDS,
+                           layout="rows")
         self.rows = np.zeros(nB, dtype=np.int64)  # logged rows per arm
         self.active = np.ones(nB, dtype=bool)
         self.diverged_at: list[float | None] = [None] * nB

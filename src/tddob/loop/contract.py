@@ -44,10 +44,10 @@ completes is ``success=False`` too when its loop misbehaves (its verdict grows, 
 the torque limits or chatters, or the arm leaves the URDF's position or velocity range:
 :func:`tddob.loop.outcome.misbehaves`); ``diverged_at`` stays None and the message says it.
 
-Memory: the log is preallocated once, one (rows, nv) array per field
-(rows = N / log_every + 1); the Result holds those arrays (no copy), so a run needs the
-log plus O(nv) (reference) or O(chunk x nv) (fused) scratch. ``log_every`` trades
-resolution for memory linearly.
+Memory: the log is preallocated once, one contiguous (rows, nv) array per field
+(rows = N / log_every + 1; :class:`Log`); the Result holds those arrays (no copy), so a
+run needs the log plus O(nv) (reference) or O(chunk x nv) (fused) scratch.
+``log_every`` trades resolution for memory linearly.
 """
 
 from __future__ import annotations
@@ -337,14 +337,25 @@ def divergence(theta: np.ndarray, v: np.ndarray, q_bound: float, v_bound: float)
 
 class Log:
     """The preallocated log: t (rows,) and one (rows, *lead, nv) view per field into one
-    block (rows, fields, *lead, nv) laid out in ``order`` (a batch copies its whole
-    per-instant state into a row at once)."""
+    block, in ``order``, laid out by ``layout``: ``"fields"`` (the default) is the block
+    (fields, rows, *lead, nv), each field one contiguous array (what a Result reads column
+    by column: an op over a strided (3001, 7) column is 3 - 4x slower); ``"rows"`` is
+    (rows, fields, *lead, nv), an instant's every field side by side (the batched Python
+    loop copies its whole per-instant state into a row at once)."""
 
     def __init__(self, n_rows: int, nv: int, lead: tuple[int, ...] = (),
-                 d_hat: bool = False, order: tuple[str, ...] = LOG_FIELDS) -> None:
+                 d_hat: bool = False, order: tuple[str, ...] = LOG_FIELDS,
+                 layout: str = "fields") -> None:
         self.t = np.empty(n_rows)
-        self.block = np.empty((n_rows, len(order), *lead, nv))
-        self.fields = {name: self.block[:, i] for i, name in enumerate(order)}
+        if layout == "fields":
+            self.block = np.empty((len(order), n_rows, *lead, nv))
+            self.fields = {name: self.block[i] for i, name in enumerate(order)}
+        elif layout == "rows":
+            self.block = np.empty((n_rows, len(order), *lead, nv))
+            self.fields = {name: self.block[:, i] for i, name in enumerate(order)}
+        else:
+            raise ValueError(f"layout: expected 'fields' or 'rows', got {layout!r}")
+        self.layout = layout
         self.d_hat = np.full((n_rows, *lead, nv), np.nan) if d_hat else None
         self.seen = np.zeros(lead, dtype=bool)  # which arms gave a d_hat at all
         self.rows = 0

@@ -55,6 +55,9 @@ log = logging.getLogger("tddob.loop")
 #: instants per kernel call at most: a multiple of the sensors' draw chunk
 #: (SensorState.CHUNK), so each chunk's noise is one Generator call giving the same numbers
 ROWS = 4096
+#: the kernel's log layout (:class:`~tddob.loop.contract.Log`): "fields", each field one
+#: contiguous (rows, nv) array; the kernel writes "rows" too (kept to measure against)
+LOG_LAYOUT = "fields"
 #: a batch's input buffers (reference, noise, disturbance of every arm) stay under this
 BUFFER_BYTES = 32 << 20
 _ACCELERATION = {None: 0, "sensor": 1, "ideal": 2}
@@ -218,9 +221,12 @@ class KernelArm:
         self.limited = (np.zeros((0, 0), dtype=np.uint8) if arm.limited is None
                         else arm.limited.view(np.uint8))
         self.counters = np.zeros(5, dtype=np.int64)
-        self.log = Log(cfg.n_rows, n, d_hat=law.has_estimate)
+        # the log field-major (each Result array contiguous): the kernel writes field f of
+        # row r at row f rows + r of (10 rows, nv) (a "rows" Log: (rows, 10 nv) rows)
+        self.log = Log(cfg.n_rows, n, d_hat=law.has_estimate, layout=LOG_LAYOUT)
         self.log.seen[()] = law.has_estimate
-        block = self.log.block.reshape(cfg.n_rows, -1)
+        block = (self.log.block.reshape(-1, n) if self.log.layout == "fields"
+                 else self.log.block.reshape(cfg.n_rows, -1))
         dhat = self.log.d_hat if self.log.d_hat is not None else np.zeros((1, n))  # unused
         self.std = np.zeros(0) if sensors is None else sensors._std
         per = evaluations(cfg, arm)

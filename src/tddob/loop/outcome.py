@@ -57,7 +57,7 @@ def assess(arrays: dict[str, np.ndarray], robot: Any, plant: Any, reference: Any
 
 def _theta(arrays: dict[str, np.ndarray]) -> np.ndarray:
     """The logged theta, as finish's contiguous copy q where that is theta itself (nq = nv:
-    the same numbers; the log's own column is a strided view, 4x slower to read)."""
+    the same numbers; a row-major log's own column is a strided view, 4x slower to read)."""
     theta, q = arrays["theta"], arrays.get("q")
     return q if q is not None and q.shape == theta.shape else theta
 
