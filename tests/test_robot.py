@@ -163,3 +163,24 @@ def test_random_configuration_inside_limits_and_seeded() -> None:
     assert np.array_equal(a, b)
     lo, hi = robot.position_limits
     assert np.all(a >= lo) and np.all(a <= hi)
+
+
+def test_joint_names_listed_once_per_model_object() -> None:
+    """joint_names is remembered per model object: the movable joints of that model
+    (a caller's edit of the returned list changes nothing), listed again for another."""
+    robot = Robot.from_name("panda")
+    m = robot.model
+
+    def listed(model: object) -> list[str]:
+        return [model.names[j] for j in range(1, model.njoints)  # type: ignore[attr-defined]
+                if model.joints[j].nv > 0]  # type: ignore[attr-defined]
+
+    names = robot.joint_names
+    assert names == listed(m) and len(names) == robot.nv
+    names.append("x")
+    assert robot.joint_names == listed(m)
+    two = Robot.from_name("two_link")
+    robot.model = two.model  # (another model object: its own joints)
+    assert robot.joint_names == listed(two.model) == two.joint_names
+    robot.model = m
+    assert robot.joint_names == listed(m)

@@ -193,7 +193,7 @@ class Arm:
     def __init__(self, plant: Any, cfg: LoopConfig, seed: int = 0) -> None:
         robot = plant.robot
         self.model = robot.model
-        self.data = self.model.createData()  # our own: robot.data may be in use elsewhere
+        self._data: Any = None  # our own (robot.data may be in use elsewhere), made on use
         # pin.aba, or CRBA + a solve where the model has mimic joints (ABA has none)
         self.fd = forward_dynamics_function(self.model)
         self.nq, self.nv = robot.nq, robot.nv
@@ -218,6 +218,14 @@ class Arm:
         self.g_prev = np.zeros(nv)  # ... and at the previous one (the accelerometer's)
         self._started = False
 
+    @property
+    def data(self) -> Any:
+        """The Arm's own Pinocchio Data, made when first used (the Python loops' and the
+        drive's; the kernel has its own: 15 - 50 us a run on the Panda saved there)."""
+        if self._data is None:
+            self._data = self.model.createData()
+        return self._data
+
     def drive(self, k: int, tau_app: np.ndarray, tau_prev: np.ndarray) -> None:
         """The drive's rules on tau_applied of instant k, in place (:func:`drive_torque`)."""
         assert self.limited is not None
@@ -235,6 +243,8 @@ class Arm:
         return self.g
 
     def report(self, instants: int, plant: Any) -> dict[str, Any] | None:
+        if not self.iface:  # (interface_report's None, without the joint names)
+            return None
         return interface_report(plant, self.limited, self.missed, self.late, instants,
                                 self.cfg.T, plant.robot.joint_names)
 

@@ -193,9 +193,15 @@ class Robot:
 
     @property
     def joint_names(self) -> list[str]:
-        """The movable joints, nv order (a mimic joint's follower, nv = 0, is not one)."""
-        return [self.model.names[j] for j in range(1, self.model.njoints)
-                if self.model.joints[j].nv > 0]
+        """The movable joints, nv order (a mimic joint's follower, nv = 0, is not one).
+        Listed once per model object (8 us on the Panda through Pinocchio's joint list;
+        read twice a run), as :func:`tddob.loop.outcome.robot_facts` keeps a Robot's facts."""
+        m = self.model
+        hit = self.__dict__.get("_joint_names")
+        if hit is None or hit[0] is not m or hit[1] != m.njoints:
+            hit = self._joint_names = (m, m.njoints, tuple(
+                m.names[j] for j in range(1, m.njoints) if m.joints[j].nv > 0))
+        return list(hit[2])
 
     @property
     def mimic_joints(self) -> dict[str, str]:
