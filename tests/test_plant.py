@@ -135,3 +135,13 @@ def test_sensors_validation(two_link):
         Sensors(velocity="guess")  # type: ignore[arg-type]
     with pytest.raises(ShapeError):
         Plant(two_link, sensors=Sensors(position_noise=(1.0, 2.0, 3.0)))
+
+
+def test_exact_sensors_need_no_generator(two_link):
+    """A run with exact sensors makes no Generator (nothing is drawn): start_sensors takes
+    None then; sensors that draw noise refuse it."""
+    assert Plant(two_link).start_sensors(1e-3, None) is None
+    noisy = Plant(two_link, sensors=Sensors(position_noise=1e-3))
+    with pytest.raises(ValueError, match="rng is required"):
+        noisy.start_sensors(1e-3, None)
+    assert noisy.start_sensors(1e-3, np.random.default_rng(0)) is not None

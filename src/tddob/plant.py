@@ -695,12 +695,15 @@ class Plant:
         tau = val.finite_array("tau", tau, (self.nv,))
         return tau if self.tau_limit is None else np.clip(tau, -self.tau_limit, self.tau_limit)
 
-    def start_sensors(self, T: float, rng: np.random.Generator,
+    def start_sensors(self, T: float, rng: np.random.Generator | None,
                       accelerometer: bool = False) -> SensorState | None:
         """The run-time sensor state for one run (None when the sensors are exact);
-        ``accelerometer``: the controller reads the accelerometer (its noise is drawn)."""
+        ``accelerometer``: the controller reads the accelerometer (its noise is drawn).
+        ``rng`` may be None only when the sensors are exact (nothing is drawn then)."""
         if self.sensors is None:
             return None
+        if rng is None:
+            raise ValueError("start_sensors: these sensors draw noise: rng is required")
         return SensorState(self.sensors, self.nv, T, rng, accelerometer)
 
     def describe(self) -> dict[str, Any]:

@@ -148,7 +148,7 @@ class _Chunk:
 
 def run_fused(arm: Arm, plant: Any, controller: Any, law: LinearLaw, reference: Any,
               cfg: LoopConfig, theta0: np.ndarray, v_init: np.ndarray, G: Any,
-              rng: np.random.Generator, robot_name: str) -> tuple[Log, dict[str, Any]]:
+              rng: np.random.Generator | None, robot_name: str) -> tuple[Log, dict[str, Any]]:
     """Run the loop with the law's matrices; returns the log and the outcome (as
     :func:`~tddob.loop.reference.run_reference`). The controller is only reset (which
     validates q0, v0): after the run it is in its reset state."""

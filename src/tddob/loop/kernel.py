@@ -207,7 +207,7 @@ class KernelArm:
 
     def __init__(self, ext: Any, dyn: Any, arm: Arm, plant: Any, controller: Any, law: Any,
                  reference: Any, cfg: LoopConfig, theta0: np.ndarray, v_init: np.ndarray,
-                 G: Any, rng: np.random.Generator, rows: int | None = None,
+                 G: Any, rng: np.random.Generator | None, rows: int | None = None,
                  ref: np.ndarray | None = None) -> None:
         n = arm.nv
         controller.reset(theta0.copy(), v_init.copy())
@@ -274,6 +274,7 @@ class KernelArm:
         if self.std.size:  # as SensorState._next_instant: whole 256-row chunks per draw
             per = SensorState.CHUNK
             drawn = self.noise[:-(-r // per) * per]
+            assert self.rng is not None  # (sensors that draw were given their Generator)
             self.rng.standard_normal(out=drawn)
             drawn *= self.std
         return r
@@ -303,7 +304,7 @@ class KernelArm:
 
 def run_kernel(arm: Arm, plant: Any, controller: Any, law: Any, reference: Any,
                cfg: LoopConfig, theta0: np.ndarray, v_init: np.ndarray, G: Any,
-               rng: np.random.Generator, robot_name: str,
+               rng: np.random.Generator | None, robot_name: str,
                dyn: Any = None) -> tuple[Log, dict[str, Any]]:
     """Run the loop in the kernel; returns the log and the outcome (as
     :func:`~tddob.loop.reference.run_reference`). The controller is only reset."""
@@ -396,7 +397,8 @@ def _arm_maker(ext: Any, s: Any, arms: list[Arm]) -> Callable[..., KernelArm]:
         G = None if s.G is None else (s.G[b] if s.G.ndim == 3 else s.G)
         return KernelArm(ext, base[key].copy(), arms[b], plant, ctrl, law_of(ctrl),
                          s.rlist[b], s.cfg, s.theta0[b], s.v_init[b], G,
-                         np.random.default_rng(s.seeds[b]), rows, ref=ref)
+                         None if plant.sensors is None else np.random.default_rng(s.seeds[b]),
+                         rows, ref=ref)
 
     return make
 

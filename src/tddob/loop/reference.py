@@ -21,7 +21,8 @@ __all__ = ["run_reference"]
 
 def run_reference(arm: Arm, plant: Any, controller: Any, reference: Any, cfg: LoopConfig,
                   theta0: np.ndarray, v_init: np.ndarray, acc_mode: Any, G: Any,
-                  rng: np.random.Generator, robot_name: str) -> tuple[Log, dict[str, Any]]:
+                  rng: np.random.Generator | None, robot_name: str
+                  ) -> tuple[Log, dict[str, Any]]:
     """Run the loop; returns the log and the run's outcome (rows, diverged_at, message,
     steps_done, saturated)."""
     nv = arm.nv

@@ -132,7 +132,9 @@ def _simulate(plant: Plant, controller: Any, reference: Reference, *, T: float |
     cfg, step = auto_step(substeps, cfg, plant, [controller], reference, [theta0])
     G = ideal_gain(controller, nv) if acc_mode == "ideal" else None
     arm = Arm(plant, cfg, seed)
-    rng = np.random.default_rng(seed)
+    # the run's Generator: only the sensors draw from it (none made for exact sensors:
+    # default_rng costs 7 us, about 60 us just after a run)
+    rng = None if plant.sensors is None else np.random.default_rng(seed)
     with one_blas_thread():
         wall = clock()
         if strategy == "kernel":
