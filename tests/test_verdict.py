@@ -132,6 +132,24 @@ def test_velocity_violations_name_the_joints_the_peak_and_the_first_instant():
     assert not velocity_violations(tt, v, np.array([np.inf, np.inf]), ["a", "b"])["exceeded"]
 
 
+def test_velocity_violations_peak_is_the_max_of_abs_v_over_the_limit():
+    """max_ratio is max over rows and joints of |v| / limit bit for bit (read without |v|'s
+    copy), for all-negative, all-zero (-0.0) and NaN columns too."""
+    from tddob.loop.contract import velocity_violations
+
+    rng = np.random.default_rng(3)
+    lim = np.array([2.0, 1.0, np.inf, 3.0])
+    for k in range(300):
+        v = rng.standard_normal((int(rng.integers(1, 40)), 4)) * 0.5
+        v[:, 1] = -np.abs(v[:, 1]) if k % 2 else -0.0
+        if k % 5 == 0:
+            v[int(rng.integers(0, len(v))), 3] = np.nan
+        out = velocity_violations(np.arange(len(v)) * 0.1, v, lim, list("abcd"))
+        want = float((np.abs(v).max(axis=0)[[0, 1, 3]] / lim[[0, 1, 3]]).max())
+        assert (np.isnan(out["max_ratio"]) and np.isnan(want)) or out["max_ratio"] == want
+        assert math.copysign(1.0, out["max_ratio"]) == math.copysign(1.0, want)
+
+
 def test_the_robot_facts_a_result_reads_follow_the_model():
     """tddob.loop.outcome.robot_facts is computed once per Robot and again when its model's
     limits change; its arrays are read only (shared by every Result of the Robot)."""

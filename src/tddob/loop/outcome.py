@@ -133,7 +133,9 @@ def velocity_violations(t: np.ndarray, v: np.ndarray, limits: np.ndarray,
                 "max_ratio": None, "text": ""}
     # max |v| / limit per joint is max over rows of |v| / limit (a division by a positive
     # limit keeps the order): the per-row search below only runs when a joint exceeds it
-    peak = float((_column_max(np.abs(v))[finite] / lim[finite]).max())
+    # (max |v| per joint as |max(max v, -min v)|: the same number, without |v|'s copy)
+    top = np.abs(np.maximum(_column_max(v), -_column_min(v)))
+    peak = float((top[finite] / lim[finite]).max())
     if not peak > 1.0 and not np.isnan(peak):
         return {"exceeded": False, "joints": [], "samples": 0, "first_t": None,
                 "max_ratio": peak, "text": ""}
