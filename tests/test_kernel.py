@@ -31,7 +31,7 @@ from tddob.plant import (
 )
 from tddob.references import Quintic, Step
 from test_interface import FRICTION, INTERFACES
-from test_loop import LAWS, MHAT, PID, PLANTS, Q0, QF, PIDSpec, T, assert_same
+from test_loop import FIELDS, LAWS, MHAT, PID, PLANTS, Q0, QF, PIDSpec, T, assert_same
 
 EXT, WHY = _kernel.load()
 needs_kernel = pytest.mark.skipif(EXT is None, reason=f"kernel not available: {WHY}")
@@ -422,6 +422,59 @@ def test_kernel_batch_shared_reference_and_a_diverging_arm(
         if b != 0:  # (the diverging loop amplifies rounding by its gain every instant)
             assert_same(br[b], simulate(plant, make(b), ref, seed=4 + b, loop="reference",
                                         **kw))
+
+
+@needs_kernel
+def test_kernel_batch_results_equal_each_arm_alone(two_link: Robot,
+                                                   monkeypatch: pytest.MonkeyPatch) -> None:
+    """A batch run in step makes its completed arms' verdict evidence and limit checks for
+    all of them at once (outcome.batch_given over the batch's one log block): every arm's
+    Result (arrays, message, success, verdict, every metadata entry but the batch's own
+    and the wall time) is simulate() of that arm alone, bit for bit, for arms that settle,
+    chatter, saturate, grow, follow another reference (another fit window) and diverge."""
+    from tddob.loop import batched
+
+    fr = Friction(Fc=2.0, Fv=1.0, smooth_velocity=0.5)
+    noisy = Sensors(position_noise=1e-5, velocity_noise=1e-4)
+    arms = [  # (plant, law, params, expected kind or "diverged")
+        (Plant(two_link, friction=fr), "pd", {}, "settling"),
+        (Plant(two_link, friction=fr), "stddob", {}, "chattering"),
+        (Plant(two_link, friction=fr), "stddob", {"K": 1e12}, "saturated"),
+        (Plant(two_link, tau_limit=None), "stddob", {"K": 1.0, "D": 0.0}, "growing"),
+        (Plant(two_link, friction=fr, sensors=noisy), "stddob", {"K": 1.0, "D": 10.0}, None),
+        (Plant(two_link, friction=fr, tau_limit=None), "pd", {"Kp": 4e6, "Kd": 1e4},
+         "diverged"),
+        (Plant(two_link, friction=fr, sensors=noisy), "pd", {}, "settling"),
+    ]
+    ref = Quintic(Q0, QF, 0.3)
+    refs = [ref if b != 6 else Quintic(Q0, QF, 0.9) for b in range(len(arms))]
+
+    def make(b: int) -> Any:
+        _, name, params, _ = arms[b]
+        return build(name, nv=2, Mhat=MHAT, T=T, **{"Kp": 100.0, "Kd": 20.0, **params})
+
+    given: list[int] = []
+    real = batched.batch_given
+    monkeypatch.setattr(batched, "batch_given",
+                        lambda a: given.append(a["theta"].shape[0]) or real(a))
+    kw = dict(duration=1.5, q0=Q0, check_reference="ignore", substeps=1, v_bound=50.0)
+    br = simulate_batch([a[0] for a in arms], [make(b) for b in range(len(arms))], refs,
+                        T=T, seeds=list(range(30, 30 + len(arms))), threads=1, **kw)
+    assert given == [len(arms) - 1]  # every completed arm at once, the diverged one alone
+    for b, (plant, _, _, kind) in enumerate(arms):
+        one = simulate(plant, make(b), refs[b], seed=30 + b, loop="kernel", **kw)
+        got = br[b]
+        if kind == "diverged":
+            assert got.diverged_at is not None
+        elif kind is not None:
+            assert got.diverged_at is None and got.verdict.kind == kind, got.message
+        assert (got.message, got.success, got.diverged_at) == \
+            (one.message, one.success, one.diverged_at)
+        for f in FIELDS:
+            x, y = getattr(got, f), getattr(one, f)
+            assert (x is None and y is None) or np.array_equal(x, y), f
+        mine = {k: v for k, v in got.metadata.items() if k not in ("batch", "wall_time_s")}
+        assert mine == {k: v for k, v in one.metadata.items() if k != "wall_time_s"}
 
 
 @needs_kernel

@@ -259,3 +259,57 @@ def test_a_remembered_prediction_is_asked_by_content_and_handed_out_as_a_copy():
     assert predict(robot, md["controller"], md["plant"], q)[0] == first
     other = {**md["controller"], "Mhat": [[2 * x for x in row] for row in md["controller"]["Mhat"]]}
     assert predict(robot, other, md["plant"], q)[0]["rho"] != first["rho"]
+
+
+def _same_evidence(a, b) -> None:
+    assert (a is None) == (b is None)
+    if a is None:
+        return
+    for name in ("start", "window", "span", "freq", "amplitude", "swing_peak", "crossings",
+                 "e_peak"):
+        x, y = getattr(a, name), getattr(b, name)
+        assert x == y or (x != x and y != y), name  # (NaN: no frequency)
+    for name in ("edges", "centres", "env", "env_d"):
+        assert np.array_equal(getattr(a, name), getattr(b, name)), name
+    ta, tb = a.torque, b.torque
+    assert (ta.at_limit, ta.at_limit_last) == (tb.at_limit, tb.at_limit_last)
+    for name in ("step", "span", "var", "tau"):
+        assert np.array_equal(getattr(ta, name), getattr(tb, name)), name
+
+
+def test_batch_evidence_is_each_run_s_evidence_bit_for_bit():
+    """batch_evidence over stacked (B, N, nv) arrays gives each run's evidence() exactly
+    (growing, decaying, clipped and ringing runs; one with a NaN in its window: None, its
+    own evidence decides; one whose NaN is before the window), and fit_starts is each
+    run's fit_window start."""
+    from tddob.judgment.verdict import batch_evidence, evidence, fit_starts
+
+    rng = np.random.default_rng(3)
+    B, N, nv = 6, 1201, 3
+    tt = np.arange(N) * 1e-3
+    growth = np.array([2.0, -1.0, 0.0, 0.5, -3.0, 1.0])[:, None, None]
+    e = 0.01 * np.exp(growth * tt[None, :, None]) * np.sin(
+        2 * np.pi * rng.uniform(3, 30, (B, 1, nv)) * tt[None, :, None])
+    e += 1e-6 * rng.standard_normal((B, N, nv))
+    de = np.gradient(e, axis=1) / 1e-3
+    tau_cmd = 50 * rng.standard_normal((B, N, nv)) + 20 * e
+    tau = tau_cmd.copy()
+    tau[2] = np.clip(tau_cmd[2], -40.0, 40.0)  # clipped
+    tau[3, -50:, 1] = tau_cmd[3, -50:, 1] * 0.5  # clipped in the last piece only
+    e[4, 900, 2] = np.nan  # in the window: that run's own path
+    e[5, 10, 0] = np.nan  # before it
+    for start in (0, 600, N - 25):
+        got = batch_evidence(tt, e, de, tau, tau_cmd, start)
+        for b in range(B):
+            _same_evidence(got[b], evidence(tt, e[b], de[b], start=start, tau=tau[b],
+                                             tau_cmd=tau_cmd[b]))
+        assert (got[4] is None) == (start <= 900)
+    assert batch_evidence(tt, e, de, tau, tau_cmd, N - 10) == [None] * B  # too few rows
+    v_ref = np.zeros((B, N, nv))
+    v_ref[1, :300] = 1.0
+    v_ref[2, :1100, 2] = 1.0  # moving to within a fifth of the end: the second half
+    a_ref = np.zeros((B, N, nv))
+    a_ref[3, 700, 0] = np.nan
+    starts = fit_starts(v_ref, a_ref)
+    assert starts.tolist() == [fit_window(tt, v_ref[b], a_ref[b])[0] for b in range(B)]
+    assert len(set(starts.tolist())) == 3  # (the run moving to near its end: the default)

@@ -65,13 +65,22 @@ import numpy as np
 
 from tddob.judgment.causes import diagnose
 from tddob.judgment.prediction import predict
-from tddob.judgment.torque import CHATTER, line_slope, piece_centres, torque_evidence
+from tddob.judgment.torque import (
+    CHATTER,
+    TorqueRows,
+    line_slope,
+    piece_centres,
+    torque_numbers,
+    torque_rows,
+    torque_rows_batch,
+)
 
 if TYPE_CHECKING:
     from tddob.model.robot import Robot
 
 __all__ = ["Verdict", "KINDS", "STABLE_KINDS", "UNSTABLE_KINDS", "envelope_verdict",
-           "predict", "run_verdict", "fit_window", "diagnose", "GROWTH_FACTOR", "N_WINDOWS",
+           "predict", "run_verdict", "fit_window", "fit_starts",
+           "Evidence", "evidence", "batch_evidence", "diagnose", "GROWTH_FACTOR", "N_WINDOWS",
            "MIN_SAMPLES", "MIN_CROSSINGS", "REL_OSCILLATION", "SHOWN_GROWTH"]
 
 KINDS = ("settling", "growing", "oscillating", "saturated", "chattering", "diverged",
@@ -280,6 +289,22 @@ def fit_window(t: np.ndarray, v_ref: np.ndarray, a_ref: np.ndarray) -> tuple[int
     return rest + (n - rest) // 2, n
 
 
+def fit_starts(v_ref: np.ndarray, a_ref: np.ndarray) -> np.ndarray:
+    """:func:`fit_window`'s start of each of B runs at once, from v_ref, a_ref (B, N, nv)."""
+    n = v_ref.shape[1]
+    rest = np.maximum(_last_nonzero_rows(v_ref), _last_nonzero_rows(a_ref)) + 1
+    rest = np.where(n - rest < n // 5, 0, rest)
+    return rest + (n - rest) // 2
+
+
+def _last_nonzero_rows(x: np.ndarray) -> np.ndarray:
+    """:func:`_last_nonzero_row` of each x[b] of x (B, N, nv)."""
+    B, _, nv = x.shape
+    nz = x.reshape(B, -1) != 0.0
+    last = (nz.shape[1] - 1 - nz[:, ::-1].argmax(axis=1)) // nv
+    return np.where(nz.any(axis=1), last, -1)
+
+
 def _last_nonzero_row(x: np.ndarray) -> int:
     """The last row of x (N, nv) with a nonzero (or NaN) entry, -1 when none (one search
     from the end of the flat array: a per-row any() over nv columns costs ten times more)."""
@@ -304,24 +329,22 @@ def _envelope(x: np.ndarray, edges: np.ndarray) -> np.ndarray:
     return np.maximum.reduceat(np.abs(x), edges[:-1], axis=0).max(axis=1)
 
 
-def _rates(centres: np.ndarray, span: float, e: np.ndarray, de: np.ndarray | None,
-           edges: np.ndarray,
-           floor: float) -> tuple[np.ndarray, dict[str, float], float, str, float, bool]:
-    """(envelope of e, the rates, the worst rate, which evidence it is, its growth factor
-    r x span, whether that evidence's envelope ends above where its fit starts). The late
-    fits are over the last half of the pieces (``N_WINDOWS // 2`` on)."""
+def _rates(centres: np.ndarray, span: float, env: np.ndarray, env_d: np.ndarray | None,
+           floor: float) -> tuple[dict[str, float], float, str, float, bool]:
+    """(the rates, the worst rate, which evidence it is, its growth factor r x span,
+    whether that evidence's envelope ends above where its fit starts) from the envelopes
+    of e and ė per piece. The late fits are over the last half of the pieces
+    (``N_WINDOWS // 2`` on)."""
     h = N_WINDOWS // 2
-    env = _envelope(e, edges)
     r_e = _envelope_rate(centres, env, floor * 1e-3)
     r_el = _envelope_rate(centres[h:], env[h:], floor * 1e-3)
     rates = {"error": r_e, "error_late": r_el}
     envs = {"error": env, "error_late": env[h:]}
-    if de is not None:
-        env_d = _envelope(de, edges)
+    if env_d is not None:
         rates["error_rate"] = _envelope_rate(centres, env_d, ABS_FLOOR)
         rates["error_rate_late"] = _envelope_rate(centres[h:], env_d[h:], ABS_FLOOR)
         envs.update(error_rate=env_d, error_rate_late=env_d[h:])
-    creep = (de is not None and math.isfinite(rates["error_rate"])
+    creep = (env_d is not None and math.isfinite(rates["error_rate"])
              and rates["error_rate"] * span < -math.log(GROWTH_FACTOR))
     # the whole window: |e| (unless it creeps to an offset) and |ė|, each on its own
     cands = {k: (r, r * span, bool(envs[k][-1] > envs[k][0])) for k, r in rates.items()
@@ -336,16 +359,121 @@ def _rates(centres: np.ndarray, span: float, e: np.ndarray, de: np.ndarray | Non
         cands[hi] = (rates[lo], rates[lo] * span / 2,
                      all(bool(envs[k][-1] > envs[k][0]) for k in lates))
     if not cands:
-        return env, rates, math.nan, "", 0.0, False
+        return rates, math.nan, "", 0.0, False
     worst = max(cands, key=lambda k: cands[k][1])
     r, trend, rises = cands[worst]
-    return env, rates, r, worst, trend, rises
+    return rates, r, worst, trend, rises
+
+
+@dataclass
+class Evidence:
+    """What a run's rows say before any threshold, floor or limit: the reductions
+    :func:`envelope_verdict` reads over the fit window (rows [start, N) cut into
+    ``N_WINDOWS`` pieces at ``edges``), from :func:`evidence` (one run: the readable form)
+    or :func:`batch_evidence` (the arms of a batch at once: the same numbers)."""
+
+    start: int
+    edges: np.ndarray
+    window: tuple[float, float]
+    span: float
+    centres: np.ndarray
+    env: np.ndarray  # max |e| per piece
+    env_d: np.ndarray | None  # max |ė| per piece (None without a finite ė)
+    freq: float  # from the crossings of the mean in the last piece, on its widest joint
+    amplitude: float
+    swing_peak: float  # that joint's largest |e - its mean| in the last piece
+    crossings: int
+    e_peak: float  # the largest |e| of the whole run
+    torque: TorqueRows | None
+
+
+def evidence(t: Any, e: Any, de: Any = None, *, start: int = 0, tau: Any = None,
+             tau_cmd: Any = None) -> Evidence | None:
+    """The :class:`Evidence` of one run (the arguments as :func:`envelope_verdict`'s); None
+    with fewer than ``MIN_SAMPLES`` rows in the window or a non-finite error there."""
+    t = np.asarray(t, dtype=float)
+    n = t.size - start
+    if n < MIN_SAMPLES:
+        return None
+    e_all = np.asarray(e, dtype=float).reshape(t.size, -1)
+    e = e_all[start:]
+    tw = t[start:]
+    if not np.all(np.isfinite(e)):
+        return None
+    edges = np.linspace(0, n, N_WINDOWS + 1).astype(int)
+    dw = None
+    if de is not None:
+        dw = np.asarray(de, dtype=float).reshape(t.size, -1)[start:]
+        if not np.all(np.isfinite(dw)):
+            dw = None
+    span = float(tw[-1] - tw[0])
+    centres = piece_centres(tw, edges)
+    last = e[edges[-2]:]
+    swing = last - last.mean(axis=0)
+    j = int(np.argmax(np.abs(swing).max(axis=0)))
+    crossings = int(np.count_nonzero(np.diff(np.signbit(swing[:, j]))))
+    piece = float(tw[-1] - tw[edges[-2]])
+    freq = crossings / (2 * piece) if crossings >= 2 and piece > 0 else math.nan
+    amplitude = float(0.5 * (last[:, j].max() - last[:, j].min()))
+    rows = None
+    if tau is not None:
+        tau_w = np.ascontiguousarray(np.asarray(tau, dtype=float)[start:])
+        rows = torque_rows(tau_w, None if tau_cmd is None else
+                           np.asarray(tau_cmd, dtype=float)[start:], edges)
+    return Evidence(start, edges, (float(tw[0]), float(tw[-1])), span, centres,
+                    _envelope(e, edges), None if dw is None else _envelope(dw, edges), freq,
+                    amplitude, float(np.abs(swing[:, j]).max()), crossings,
+                    float(np.abs(e_all).max()), rows)
+
+
+def batch_evidence(t: np.ndarray, e: np.ndarray, de: np.ndarray, tau: np.ndarray,
+                   tau_cmd: np.ndarray, start: int) -> list[Evidence | None]:
+    """:func:`evidence` of B runs at once: t (N,) the instants they share, e, de, tau,
+    tau_cmd (B, N, nv), one fit window from ``start``: the same reductions over the rows
+    axis of the stacked arrays instead of B x each (about 25 numpy calls in all against
+    some 40 per run). None for an arm whose window holds a non-finite e or ė (its own
+    :func:`evidence` says what it is)."""
+    B, N, _ = e.shape
+    n = N - start
+    if n < MIN_SAMPLES or B == 0:
+        return [None] * B
+    ew, dw = e[:, start:], de[:, start:]
+    ok = np.isfinite(ew).all(axis=(1, 2)) & np.isfinite(dw).all(axis=(1, 2))
+    if not ok.all():  # (a completed run is finite: this is the rare case, a copy)
+        keep = np.flatnonzero(ok)
+        some = batch_evidence(t, e[keep], de[keep], tau[keep], tau_cmd[keep], start)
+        out: list[Evidence | None] = [None] * B
+        for i, b in enumerate(keep.tolist()):
+            out[b] = some[i]
+        return out
+    tw = t[start:]
+    edges = np.linspace(0, n, N_WINDOWS + 1).astype(int)
+    span = float(tw[-1] - tw[0])
+    centres = piece_centres(tw, edges)
+    env = np.maximum.reduceat(np.abs(ew), edges[:-1], axis=1).max(axis=2)
+    env_d = np.maximum.reduceat(np.abs(dw), edges[:-1], axis=1).max(axis=2)
+    last = ew[:, edges[-2]:]
+    swing = last - last.mean(axis=1)[:, None]
+    j = np.abs(swing).max(axis=1).argmax(axis=1)
+    arm = np.arange(B)
+    sj, lj = swing[arm, :, j], last[arm, :, j]  # (B, rows of the last piece)
+    crossings = np.count_nonzero(np.diff(np.signbit(sj), axis=1), axis=1).tolist()
+    amplitude = (0.5 * (lj.max(axis=1) - lj.min(axis=1))).tolist()
+    swing_peak = np.abs(sj).max(axis=1).tolist()
+    e_peak = np.abs(e).max(axis=(1, 2)).tolist()
+    piece = float(tw[-1] - tw[edges[-2]])
+    window = (float(tw[0]), float(tw[-1]))
+    rows = torque_rows_batch(tau[:, start:], tau_cmd[:, start:], edges)
+    return [Evidence(start, edges, window, span, centres, env[b], env_d[b],
+                     crossings[b] / (2 * piece) if crossings[b] >= 2 and piece > 0
+                     else math.nan, amplitude[b], swing_peak[b], crossings[b], e_peak[b],
+                     rows[b]) for b in range(B)]
 
 
 def envelope_verdict(t: Any, e: Any, de: Any = None, *, start: int = 0,
                      diverged: bool = False, floor: float = 0.0, clipped: Any = None,
                      tau: Any = None, tau_cmd: Any = None, tau_limit: Any = None,
-                     torque_floor: float = 0.0) -> Verdict:
+                     torque_floor: float = 0.0, given: Evidence | None = None) -> Verdict:
     """The verdict from the run's evidence alone (no analysis): the error e (N, nv) (and
     its rate ė (N, nv), if given) at the instants t (N,) over rows [start, N);
     ``clipped`` (N,) marks the rows at which a torque limit clipped the command (used when
@@ -356,55 +484,38 @@ def envelope_verdict(t: Any, e: Any, de: Any = None, *, start: int = 0,
         floor: envelope [rad or m] below which the loop counts as settled (the noise
             floor); ``ABS_FLOOR`` at least.
         torque_floor: the torque variation [N m] the noise alone makes.
+        given: these arrays' :class:`Evidence`, when already known (a batch's,
+            :func:`batch_evidence`); else :func:`evidence` computes it.
     """
-    t = np.asarray(t, dtype=float)
-    n = t.size - start
-    if n < MIN_SAMPLES:
+    ev = given if given is not None else evidence(t, e, de, start=start, tau=tau,
+                                                   tau_cmd=tau_cmd)
+    if ev is None:
         return Verdict("diverged" if diverged else "undetermined")
-    e_all = np.asarray(e, dtype=float).reshape(t.size, -1)
-    e = e_all[start:]
-    tw = t[start:]
-    if not np.all(np.isfinite(e)):
-        return Verdict("diverged" if diverged else "undetermined")
-    edges = np.linspace(0, n, N_WINDOWS + 1).astype(int)
     floor = max(float(floor), ABS_FLOOR)
-    dw = None
-    if de is not None:
-        dw = np.asarray(de, dtype=float).reshape(t.size, -1)[start:]
-        if not np.all(np.isfinite(dw)):
-            dw = None
-    span = float(tw[-1] - tw[0])
-    centres = piece_centres(tw, edges)
-    env, rates, rate, worst, trend, rises = _rates(centres, span, e, dw, edges, floor)
-    window = (float(tw[0]), float(tw[-1]))
+    span, edges, env = ev.span, ev.edges, ev.env
+    rates, rate, worst, trend, rises = _rates(ev.centres, span, env, ev.env_d, floor)
     envelope = (float(env[0]), float(env[-1]))
-    last = e[edges[-2]:]
-    swing = last - last.mean(axis=0)
-    j = int(np.argmax(np.abs(swing).max(axis=0)))
-    crossings = int(np.count_nonzero(np.diff(np.signbit(swing[:, j]))))
-    piece = float(tw[-1] - tw[edges[-2]])
-    freq = crossings / (2 * piece) if crossings >= 2 and piece > 0 else math.nan
-    amplitude = float(0.5 * (last[:, j].max() - last[:, j].min()))
     tq: dict[str, Any] | None = None
-    if tau is not None:
-        tq = torque_evidence(t, tau, tau_cmd, tau_limit, edges, start, centres)
+    if ev.torque is not None:
+        tq = torque_numbers(ev.torque, tau_limit, ev.centres,
+                            len(edges) > 2 and ev.window[1] > ev.window[0])
         sat = float(tq["at_limit"])
         sat_last = float(tq["at_limit_last"])
         rates["torque"] = tq["rate"]
     else:
-        c = None if clipped is None else np.asarray(clipped, bool)[start:]
+        c = None if clipped is None else np.asarray(clipped, bool)[ev.start:]
         sat = 0.0 if c is None else float(np.mean(c))
         sat_last = 0.0 if c is None else float(np.mean(c[edges[-2]:]))
     rates_out: dict[str, Any] = {**rates, "worst": worst}
-    common: dict[str, Any] = dict(rate=rate, window=window, envelope=envelope, freq=freq,
-                                  saturated=sat, amplitude=amplitude, rates=rates_out,
-                                  torque=tq)
+    common: dict[str, Any] = dict(rate=rate, window=ev.window, envelope=envelope,
+                                  freq=ev.freq, saturated=sat, amplitude=ev.amplitude,
+                                  rates=rates_out, torque=tq)
     if diverged:
         return Verdict("diverged", **common)
     if sat >= SATURATED or sat_last >= SATURATED_LAST:
         return Verdict("saturated", cause="actuator", **common)
     limit = math.log(GROWTH_FACTOR)
-    above = env[-1] > max(floor, REL_OSCILLATION * float(np.abs(e_all).max()))
+    above = env[-1] > max(floor, REL_OSCILLATION * ev.e_peak)
     chatter = tq is not None and math.isfinite(tq["chatter"]) and tq["chatter"] >= CHATTER
     if chatter and sat > 0:  # chattering against its limits: the actuator bounds the loop
         return Verdict("chattering", cause="actuator", **common)
@@ -420,8 +531,8 @@ def envelope_verdict(t: Any, e: Any, de: Any = None, *, start: int = 0,
         return Verdict("chattering", **common)
     if env.max() <= floor or env[-1] <= floor:
         return Verdict("settling", **common)
-    if (abs(trend) <= limit and np.abs(swing[:, j]).max() >= 0.5 * env[-1]
-            and crossings >= MIN_CROSSINGS and above):
+    if (abs(trend) <= limit and ev.swing_peak >= 0.5 * env[-1]
+            and ev.crossings >= MIN_CROSSINGS and above):
         return Verdict("oscillating", **common)
     return Verdict("settling", **common)
 
@@ -432,15 +543,19 @@ def run_verdict(t: np.ndarray, error: np.ndarray, de: np.ndarray | None, v_ref: 
                 robot: Robot | None = None, controller: dict[str, Any] | None = None,
                 q: Any = None, controller_object: Any = None, tau: Any = None,
                 tau_cmd: Any = None, integrator: str | None = None,
-                substeps: int | None = None) -> Verdict:
+                substeps: int | None = None, given: Evidence | None = None) -> Verdict:
     """The verdict of one run from its logged arrays (``de`` = v_ref - v or None;
     ``clipped`` (N,) True where tau_applied != tau_cmd; ``tau`` / ``tau_cmd`` the applied
     and commanded torques), with the prediction at ``q`` when ``robot``, ``controller``
     (the metadata's spec dict) and ``q`` are given, and the loop as integrated when
     ``integrator`` and ``substeps`` are: what :func:`tddob.simulate` stores. ``plant`` is
-    ``Plant.describe()``."""
+    ``Plant.describe()``; ``given``: the arrays' :class:`Evidence` when already known (a
+    batch's: then its fit window, from the same :func:`fit_window`)."""
     plant = plant or {}
-    start = fit_window(t, v_ref, a_ref)[0] if t.size else 0
+    if given is not None:
+        start = given.start
+    else:
+        start = fit_window(t, v_ref, a_ref)[0] if t.size else 0
     tau_limit = plant.get("tau_limit")
     if tau_limit is None and robot is not None:
         lim = np.asarray(robot.effort_limits, dtype=float)
@@ -456,7 +571,7 @@ def run_verdict(t: np.ndarray, error: np.ndarray, de: np.ndarray | None, v_ref: 
     v = envelope_verdict(t, error, de, start=start, diverged=diverged,
                          floor=(floor or {}).get("error_floor", 0.0), clipped=clipped,
                          tau=tau, tau_cmd=tau_cmd, tau_limit=tau_limit,
-                         torque_floor=(floor or {}).get("torque_floor", 0.0))
+                         torque_floor=(floor or {}).get("torque_floor", 0.0), given=given)
     if predicted is None:
         return replace(v, floor=floor, note=note)
     return _reconcile(replace(v, floor=floor, predicted=predicted, note=note), t, start, plant)

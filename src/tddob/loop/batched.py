@@ -56,6 +56,7 @@ from tddob.loop.config import (
 from tddob.loop.config import check_torque as _check_torque
 from tddob.loop.config import ideal_gain as _ideal_gain
 from tddob.loop.contract import (
+    LOG_FIELDS,
     Log,
     divergence,
     drive_gravity,
@@ -70,7 +71,8 @@ from tddob.loop.contract import (
     spec_dict,
 )
 from tddob.loop.fused import law_of
-from tddob.loop.kernel import batch_unsupported, run_batch
+from tddob.loop.kernel import batch_block, batch_unsupported, run_batch
+from tddob.loop.outcome import batch_given
 from tddob.model.robot import forward_dynamics_function
 from tddob.plant import Plant, sign_or_tanh
 from tddob.references import Reference, new_sample
@@ -698,7 +700,8 @@ def _kernel_batch(s: _Setup) -> BatchResult:
     common = cfg.metadata()  # what every arm's metadata shares (each arm gets its own copy)
     results: list[Any] = [None] * s.nB
 
-    def done(b: int, logbook: Any, out: dict[str, Any], arm: Any, wall: float = 0.0) -> None:
+    def done(b: int, logbook: Any, out: dict[str, Any], arm: Any, wall: float = 0.0,
+             given: dict[str, Any] | None = None) -> None:
         run = {**common, "step": s.step, "seed": s.seeds[b],
                "q0": s.theta0[b].tolist(), "v0": s.v_init[b].tolist(),
                "batch": {"index": b, "size": s.nB, "threads": s.threads}}
@@ -708,18 +711,42 @@ def _kernel_batch(s: _Setup) -> BatchResult:
             spec_dict(s.clist[b]), s.rlist[b], s.acc_mode, out["diverged_at"],
             out["message"], wall, out["steps_done"], out["saturated"], run,
             path="kernel", versions=versions, controller_object=s.clist[b],
-            interface=arm.report(instants, s.plist[b]))
+            interface=arm.report(instants, s.plist[b]), given=given)
 
     with one_blas_thread():
         runs, wall = run_batch(s, done)
+        given = _batch_given(cfg, runs, results)
         for b, (logbook, out, arm) in enumerate(runs):
             if results[b] is None:
-                done(b, logbook, out, arm, wall)
+                done(b, logbook, out, arm, wall, given.get(b))
             else:
                 results[b].metadata["wall_time_s"] = wall
     return BatchResult(results, wall_time_s=wall, threads=s.threads,
                        groups=model_groups(s.plist))
 
+
+def _batch_given(cfg: Any, runs: list[Any], results: list[Any]) -> dict[int, dict[str, Any]]:
+    """What the Results of a kernel batch's completed arms (whole logs, the same instants)
+    read of their rows, computed for all of them at once from the batch's one log block
+    (:func:`tddob.loop.outcome.batch_given`; per arm, keyed by its index): the pooled
+    batch's arms (their Results made as they finish), a diverged arm and the other arms
+    take their own path."""
+    block = batch_block([log for log, _, _ in runs])
+    if block is None:
+        return {}
+    arms = [b for b, (log, out, _) in enumerate(runs) if results[b] is None
+            and out["diverged_at"] is None and log.rows == cfg.n_rows]
+    if not arms:
+        return {}
+    t = runs[arms[0]][0].t
+    arms = [b for b in arms if np.array_equal(runs[b][0].t, t)]
+    sel: Any = slice(None) if len(arms) == len(runs) else np.asarray(arms)
+    fields = {name: block[sel, i] for i, name in enumerate(LOG_FIELDS) if name in _GIVEN}
+    return dict(zip(arms, batch_given({"t": t, **fields}), strict=True))
+
+
+#: the fields batch_given reads
+_GIVEN = ("theta", "v", "tau_cmd", "tau_applied", "q_ref", "v_ref", "a_ref")
 
 #: the LOG_FIELDS in the order of _Batch.W
 _W_FIELDS = ("theta", "v", "a", "tau_cmd", "tau_applied", "friction", "disturbance", "q_ref",

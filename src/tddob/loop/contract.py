@@ -351,14 +351,20 @@ class Log:
     (fields, rows, *lead, nv), each field one contiguous array (what a Result reads column
     by column: an op over a strided (3001, 7) column is 3 - 4x slower); ``"rows"`` is
     (rows, fields, *lead, nv), an instant's every field side by side (the batched Python
-    loop copies its whole per-instant state into a row at once)."""
+    loop copies its whole per-instant state into a row at once). ``block``: a "fields"
+    block to log into, allocated by the caller (a kernel batch's arm's part of one)."""
 
     def __init__(self, n_rows: int, nv: int, lead: tuple[int, ...] = (),
                  d_hat: bool = False, order: tuple[str, ...] = LOG_FIELDS,
-                 layout: str = "fields") -> None:
+                 layout: str = "fields", block: np.ndarray | None = None) -> None:
         self.t = np.empty(n_rows)
         if layout == "fields":
-            self.block = np.empty((len(order), n_rows, *lead, nv))
+            shape = (len(order), n_rows, *lead, nv)
+            if block is not None and block.shape != shape:
+                raise ValueError(f"block: expected shape {shape}, got {block.shape}")
+            # (block: one arm's part of a batch's (B, fields, rows, nv) block, whose
+            # fields the batch reads for all its arms at once)
+            self.block = np.empty(shape) if block is None else block
             self.fields = {name: self.block[i] for i, name in enumerate(order)}
         elif layout == "rows":
             self.block = np.empty((n_rows, len(order), *lead, nv))
@@ -420,13 +426,16 @@ def finish(arrays: dict[str, np.ndarray], rows: int, robot: Any, plant: Any,
            message: str, wall: float, steps_done: int, saturated_ideal: int,
            run: dict[str, Any], *, path: str,
            versions: dict[str, str] | None = None, controller_object: Any = None,
-           interface: dict[str, Any] | None = None) -> Result:
+           interface: dict[str, Any] | None = None,
+           given: dict[str, Any] | None = None) -> Result:
     """The Result of one arm from its logged arrays (theta, no q yet): drop non-finite rows
     after a divergence, add q (Pinocchio's configuration of theta), name ideal-loop
     saturation in a completed run's message, assemble the metadata. ``controller`` is the
     controller or its spec dict (then ``controller_object``, if given, is the one arm's
     controller, for the verdict's prediction of a registered law). ``interface``: what the
-    drive did (:func:`interface_report`), stored and named in a completed run's message."""
+    drive did (:func:`interface_report`), stored and named in a completed run's message.
+    ``given``: what a batch computed for this arm with the others (its rows' evidence,
+    :func:`tddob.loop.outcome.batch_given`; a completed run's only)."""
     if diverged_at is None and saturated_ideal:
         message = (f"completed; ideal acceleration loop saturated at {saturated_ideal} "
                    "sampling instants (solution approximate there)")
@@ -462,7 +471,7 @@ def finish(arrays: dict[str, np.ndarray], rows: int, robot: Any, plant: Any,
     }
     message = assess(arrays, robot, plant, reference, metadata, diverged_at, message,
                      controller=controller_object if isinstance(controller, dict)
-                     else controller)
+                     else controller, given=given if diverged_at is None else None)
     return Result(**arrays, metadata=metadata,
                   success=diverged_at is None and not misbehaves(metadata), message=message,
                   diverged_at=diverged_at)

@@ -36,6 +36,7 @@ import numpy as np
 
 from tddob.loop.config import LoopConfig
 from tddob.loop.contract import (
+    LOG_FIELDS,
     Arm,
     Log,
     divergence,
@@ -48,6 +49,7 @@ from tddob.plant import SensorState
 from tddob.references import content_key
 
 __all__ = ["run_kernel", "unsupported", "dynamics", "ROWS", "run_batch", "batch_unsupported",
+           "batch_block",
            "KernelArm", "chunk_rows"]
 
 log = logging.getLogger("tddob.loop")
@@ -208,7 +210,7 @@ class KernelArm:
     def __init__(self, ext: Any, dyn: Any, arm: Arm, plant: Any, controller: Any, law: Any,
                  reference: Any, cfg: LoopConfig, theta0: np.ndarray, v_init: np.ndarray,
                  G: Any, rng: np.random.Generator | None, rows: int | None = None,
-                 ref: np.ndarray | None = None) -> None:
+                 ref: np.ndarray | None = None, block: np.ndarray | None = None) -> None:
         n = arm.nv
         controller.reset(theta0.copy(), v_init.copy())
         sensors = plant.start_sensors(cfg.T, rng, law.acceleration == "sensor")
@@ -223,7 +225,8 @@ class KernelArm:
         self.counters = np.zeros(5, dtype=np.int64)
         # the log field-major (each Result array contiguous): the kernel writes field f of
         # row r at row f rows + r of (10 rows, nv) (a "rows" Log: (rows, 10 nv) rows)
-        self.log = Log(cfg.n_rows, n, d_hat=law.has_estimate, layout=LOG_LAYOUT)
+        self.log = Log(cfg.n_rows, n, d_hat=law.has_estimate, layout=LOG_LAYOUT,
+                       block=block if LOG_LAYOUT == "fields" else None)
         self.log.seen[()] = law.has_estimate
         block = (self.log.block.reshape(-1, n) if self.log.layout == "fields"
                  else self.log.block.reshape(cfg.n_rows, -1))
@@ -389,7 +392,8 @@ def _arm_maker(ext: Any, s: Any, arms: list[Arm]) -> Callable[..., KernelArm]:
     scratch Data), with ``ref`` the buffer it shares with arms of equal references."""
     base: dict[int, Any] = {}  # one Dynamics per model object
 
-    def make(b: int, rows: int, ref: np.ndarray | None) -> KernelArm:
+    def make(b: int, rows: int, ref: np.ndarray | None,
+             block: np.ndarray | None = None) -> KernelArm:
         plant, ctrl = s.plist[b], s.clist[b]
         key = id(plant.robot.model)
         if key not in base:
@@ -398,7 +402,7 @@ def _arm_maker(ext: Any, s: Any, arms: list[Arm]) -> Callable[..., KernelArm]:
         return KernelArm(ext, base[key].copy(), arms[b], plant, ctrl, law_of(ctrl),
                          s.rlist[b], s.cfg, s.theta0[b], s.v_init[b], G,
                          None if plant.sensors is None else np.random.default_rng(s.seeds[b]),
-                         rows, ref=ref)
+                         rows, ref=ref, block=block)
 
     return make
 
@@ -406,12 +410,16 @@ def _arm_maker(ext: Any, s: Any, arms: list[Arm]) -> Callable[..., KernelArm]:
 def _run_in_step(ext: Any, s: Any, make: Callable[..., KernelArm], rows: int,
                  progress: _Progress) -> list[KernelArm]:
     """Every arm chunk by chunk, in step (each running arm at the same instant): Python
-    fills every running arm's inputs, then one ``run_arms`` call runs them."""
+    fills every running arm's inputs, then one ``run_arms`` call runs them. The arms' logs
+    are the parts of one (B, fields, rows, nv) block (:func:`batch_block` finds it), so
+    that their Results can read a field of every arm as one array."""
     keys = [_ref_key(ref) for ref in s.rlist]
     refs: dict[Any, np.ndarray] = {}  # arms following equal references share one buffer
     runs: list[KernelArm] = []
+    block = (np.empty((s.nB, len(LOG_FIELDS), s.cfg.n_rows, s.nv))
+             if LOG_LAYOUT == "fields" else None)
     for b in range(s.nB):
-        runs.append(make(b, rows, refs.get(keys[b])))
+        runs.append(make(b, rows, refs.get(keys[b]), None if block is None else block[b]))
         refs.setdefault(keys[b], runs[-1].ref)
     while True:
         live = [b for b, run in enumerate(runs) if run.running]
@@ -425,6 +433,19 @@ def _run_in_step(ext: Any, s: Any, make: Callable[..., KernelArm], rows: int,
             r = runs[b].fill(fills_ref=fillers[keys[b]] == b)
         ext.run_arms([runs[b].kernel for b in live], r, s.threads)
         progress.add(sum(runs[b].k - k0 for b in live))
+
+
+def batch_block(logs: list[Log]) -> np.ndarray | None:
+    """The (B, fields, rows, nv) block whose parts are these B logs' blocks, in order (a
+    batch run in step, :func:`_run_in_step`), else None (the pooled arms' own blocks)."""
+    base = logs[0].block.base if logs and logs[0].layout == "fields" else None
+    if base is None or base.ndim != 4 or base.shape[0] != len(logs):
+        return None
+    for b, log in enumerate(logs):
+        if log.block.base is not base or \
+                log.block.ctypes.data != base.ctypes.data + b * base.strides[0]:
+            return None
+    return base
 
 
 def _run_pooled(ext: Any, s: Any, make: Callable[..., KernelArm], rows: int, size: int,

@@ -12,7 +12,7 @@ import numpy as np
 
 from tddob.references import new_sample
 
-__all__ = ["assess", "velocity_violations", "position_violations", "joint_units",
+__all__ = ["assess", "batch_given", "velocity_violations", "position_violations", "joint_units",
            "misbehaves", "robot_facts"]
 
 #: the verdict kinds a completed run's message names in capitals, and that make it
@@ -22,14 +22,16 @@ _FAILING = ("growing", "saturated", "chattering")
 
 def assess(arrays: dict[str, np.ndarray], robot: Any, plant: Any, reference: Any,
            metadata: dict[str, Any], diverged_at: float | None, message: str, *,
-           controller: Any = None) -> str:
+           controller: Any = None, given: dict[str, Any] | None = None) -> str:
     """Add ``verdict``, ``velocity_limit`` and ``position_limit`` to ``metadata``; return
     the run's message with what the verdict and the limits add, then the likely cause.
     ``controller``: the controller object when there is one (a registered law is
     linearised from its law). A completed run is never a plain "completed" when its loop
-    misbehaves (:func:`misbehaves`)."""
+    misbehaves (:func:`misbehaves`). ``given``: what a batch computed for all its arms at
+    once (:func:`batch_given`: the errors, the verdict's evidence, the limits' extremes)."""
+    given = given or {}
     metadata["verdict"] = verdict = _verdict(arrays, robot, plant, reference, metadata,
-                                             diverged_at, controller)
+                                             diverged_at, controller, given)
     kind = verdict["kind"]
     if diverged_at is None and kind in _FAILING:
         message = f"{message or 'completed'}; but the loop is {kind.upper()}: " \
@@ -43,10 +45,11 @@ def assess(arrays: dict[str, np.ndarray], robot: Any, plant: Any, reference: Any
     facts = robot_facts(robot)
     names = facts["joint_names"]
     metadata["velocity_limit"] = velocity_violations(arrays["t"], arrays["v"],
-                                                     facts["velocity_limits"], names)
+                                                     facts["velocity_limits"], names,
+                                                     given.get("v_top"))
     lo, hi = facts["position_limits"]
     metadata["position_limit"] = position_violations(arrays["t"], _theta(arrays), lo, hi,
-                                                     names)
+                                                     names, given.get("theta_range"))
     for key in ("velocity_limit", "position_limit"):
         if diverged_at is None and metadata[key]["exceeded"]:
             message = f"{message or 'completed'}; {metadata[key]['text']}"
@@ -86,18 +89,63 @@ def _column_min(x: np.ndarray) -> np.ndarray:
     return np.minimum.reduceat(x, _FIRST, axis=0)[0]
 
 
+def _top(high: np.ndarray, low: np.ndarray) -> np.ndarray:
+    """max |v| from max v and min v (per joint, or per arm and joint)."""
+    return np.abs(np.maximum(high, -low))
+
+
+def batch_given(arrays: dict[str, np.ndarray]) -> list[dict[str, Any]]:
+    """What :func:`assess` reads of B completed runs' rows, computed for all of them at
+    once from their stacked arrays (``t`` (N,), shared; every other field (B, N, nv)):
+    per arm ``e`` = q_ref - theta, ``de`` = v_ref - v (views into two (B, N, nv) arrays),
+    the verdict's ``evidence`` (:func:`tddob.judgment.verdict.batch_evidence`, arms
+    grouped by their fit window's start), ``v_top`` max |v| and ``theta_range`` theta's
+    (min, max) per joint: the same reductions over the rows axis as each run's own, so the
+    same numbers."""
+    from tddob.judgment.verdict import batch_evidence, fit_starts
+
+    t, theta, v = arrays["t"], arrays["theta"], arrays["v"]
+    e = arrays["q_ref"] - theta
+    de = arrays["v_ref"] - v
+    starts = fit_starts(arrays["v_ref"], arrays["a_ref"]) if t.size else \
+        np.zeros(theta.shape[0], dtype=int)
+    evidence: list[Any] = [None] * theta.shape[0]
+    for start in np.unique(starts).tolist():
+        arms = np.flatnonzero(starts == start)
+        sel = slice(None) if arms.size == starts.size else arms
+        got = batch_evidence(t, e[sel], de[sel], arrays["tau_applied"][sel],
+                             arrays["tau_cmd"][sel], int(start))
+        for b, ev in zip(arms.tolist(), got, strict=True):
+            evidence[b] = ev
+    out = []
+    if t.size:
+        top = _top(np.maximum.reduceat(v, _FIRST, axis=1)[:, 0],
+                   np.minimum.reduceat(v, _FIRST, axis=1)[:, 0])
+        low = np.minimum.reduceat(theta, _FIRST, axis=1)[:, 0]
+        high = np.maximum.reduceat(theta, _FIRST, axis=1)[:, 0]
+    for b in range(theta.shape[0]):
+        out.append({"e": e[b], "de": de[b], "evidence": evidence[b]} if not t.size else
+                   {"e": e[b], "de": de[b], "evidence": evidence[b], "v_top": top[b],
+                    "theta_range": (low[b], high[b])})
+    return out
+
+
 def position_violations(t: np.ndarray, theta: np.ndarray, lower: np.ndarray,
-                        upper: np.ndarray, names: list[str]) -> dict[str, Any]:
+                        upper: np.ndarray, names: list[str],
+                        extremes: tuple[np.ndarray, np.ndarray] | None = None
+                        ) -> dict[str, Any]:
     """Where the logged joint coordinates theta (N, nv) leave the URDF's range [lower,
     upper] (nv,) (inf = none): ``exceeded``, the ``joints`` concerned, ``samples`` (rows
     with any joint out), ``first_t`` [s], ``worst`` (per joint concerned: the coordinate
-    farthest out and the range), and a one-line ``text``."""
+    farthest out and the range), and a one-line ``text``. ``extremes``: theta's (min, max)
+    per joint when already known (a batch's, :func:`batch_given`)."""
     lo, hi = np.asarray(lower, dtype=float), np.asarray(upper, dtype=float)
     out = {"exceeded": False, "joints": [], "samples": 0, "first_t": None, "worst": {},
            "text": ""}
     if theta.shape[0] == 0 or not (np.isfinite(lo).any() or np.isfinite(hi).any()):
         return out
-    if np.all(_column_min(theta) >= lo) and np.all(_column_max(theta) <= hi):
+    low, high = (_column_min(theta), _column_max(theta)) if extremes is None else extremes
+    if np.all(low >= lo) and np.all(high <= hi):
         return out  # inside the range on every row (a NaN takes the search below)
     with np.errstate(invalid="ignore"):
         below, above = theta < lo, theta > hi
@@ -122,10 +170,11 @@ def position_violations(t: np.ndarray, theta: np.ndarray, lower: np.ndarray,
 
 
 def velocity_violations(t: np.ndarray, v: np.ndarray, limits: np.ndarray,
-                        names: list[str]) -> dict[str, Any]:
+                        names: list[str], top: np.ndarray | None = None) -> dict[str, Any]:
     """Where the logged velocities v (N, nv) exceed the URDF's velocity limits (nv,)
     (inf = none): ``exceeded``, the ``joints`` concerned, ``samples`` (rows with any joint
-    over), ``first_t`` [s], ``max_ratio`` max |v| / limit, and a one-line ``text``."""
+    over), ``first_t`` [s], ``max_ratio`` max |v| / limit, and a one-line ``text``.
+    ``top``: max |v| per joint when already known (a batch's, :func:`batch_given`)."""
     lim = np.asarray(limits, dtype=float)
     finite = np.isfinite(lim)
     if v.shape[0] == 0 or not finite.any():
@@ -134,7 +183,8 @@ def velocity_violations(t: np.ndarray, v: np.ndarray, limits: np.ndarray,
     # max |v| / limit per joint is max over rows of |v| / limit (a division by a positive
     # limit keeps the order): the per-row search below only runs when a joint exceeds it
     # (max |v| per joint as |max(max v, -min v)|: the same number, without |v|'s copy)
-    top = np.abs(np.maximum(_column_max(v), -_column_min(v)))
+    if top is None:
+        top = _top(_column_max(v), _column_min(v))
     peak = float((top[finite] / lim[finite]).max())
     if not peak > 1.0 and not np.isnan(peak):
         return {"exceeded": False, "joints": [], "samples": 0, "first_t": None,
@@ -155,20 +205,23 @@ def velocity_violations(t: np.ndarray, v: np.ndarray, limits: np.ndarray,
 
 def _verdict(arrays: dict[str, np.ndarray], robot: Any, plant: Any, reference: Any,
              metadata: dict[str, Any], diverged_at: float | None,
-             controller: Any = None) -> dict[str, Any]:
+             controller: Any = None, given: dict[str, Any] | None = None) -> dict[str, Any]:
     """tddob.judgment.verdict's run_verdict as a metadata dict (with its one-line text), the
     prediction at the reference's final configuration."""
     from tddob.judgment.verdict import run_verdict
 
     ref = new_sample(robot.nv)
     reference.sample(metadata["n_steps"] * metadata["T"], ref)
-    v = run_verdict(arrays["t"], arrays["q_ref"] - _theta(arrays),
-                    arrays["v_ref"] - arrays["v"], arrays["v_ref"],
+    given = given or {}
+    e = given["e"] if "e" in given else arrays["q_ref"] - _theta(arrays)
+    de = given["de"] if "de" in given else arrays["v_ref"] - arrays["v"]
+    v = run_verdict(arrays["t"], e, de, arrays["v_ref"],
                     arrays["a_ref"], diverged=diverged_at is not None,
                     plant=metadata["plant"], robot=robot, controller=metadata["controller"],
                     q=ref.q.copy(), controller_object=controller,
                     tau=arrays["tau_applied"], tau_cmd=arrays["tau_cmd"],
-                    integrator=metadata.get("integrator"), substeps=metadata.get("substeps"))
+                    integrator=metadata.get("integrator"), substeps=metadata.get("substeps"),
+                    given=given.get("evidence"))
     return {**v.to_dict(), "text": v.text()}
 
 
