@@ -447,7 +447,7 @@ def test_kernel_batch_results_equal_each_arm_alone(two_link: Robot,
         (Plant(two_link, friction=fr, sensors=noisy), "pd", {}, "settling"),
     ]
     ref = Quintic(Q0, QF, 0.3)
-    refs = [ref if b != 6 else Quintic(Q0, QF, 0.9) for b in range(len(arms))]
+    refs = [Quintic(Q0, QF, 0.9) if b in (2, 6) else ref for b in range(len(arms))]
 
     def make(b: int) -> Any:
         _, name, params, _ = arms[b]
@@ -456,7 +456,7 @@ def test_kernel_batch_results_equal_each_arm_alone(two_link: Robot,
     given: list[int] = []
     real = batched.batch_given
     monkeypatch.setattr(batched, "batch_given",
-                        lambda a: given.append(a["theta"].shape[0]) or real(a))
+                        lambda a, arms: given.append(len(arms)) or real(a, arms))
     kw = dict(duration=1.5, q0=Q0, check_reference="ignore", substeps=1, v_bound=50.0)
     br = simulate_batch([a[0] for a in arms], [make(b) for b in range(len(arms))], refs,
                         T=T, seeds=list(range(30, 30 + len(arms))), threads=1, **kw)

@@ -102,8 +102,10 @@ def torque_rows_batch(tau: np.ndarray, tau_cmd: np.ndarray, edges: np.ndarray
     if clipping.any():
         clipped = differs.any(axis=2)
         at, at_last = clipped.mean(axis=1), clipped[:, last].mean(axis=1)
-    with np.errstate(over="ignore", invalid="ignore"):
-        step = np.sqrt(np.mean(np.diff(tau, axis=1) ** 2, axis=1))
+    with np.errstate(over="ignore", invalid="ignore"):  # (np.diff, ** 2 and mean, in place)
+        d = np.subtract(tau[:, 1:], tau[:, :-1])
+        np.square(d, out=d)
+        step = np.sqrt(np.add.reduce(d, axis=1) / (n - 1))
     piece = tau[:, last]
     span = piece.max(axis=1) - piece.min(axis=1)
     means = np.add.reduceat(tau, starts, axis=1) / counts[:, None]

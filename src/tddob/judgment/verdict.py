@@ -429,30 +429,28 @@ def evidence(t: Any, e: Any, de: Any = None, *, start: int = 0, tau: Any = None,
 def batch_evidence(t: np.ndarray, e: np.ndarray, de: np.ndarray, tau: np.ndarray,
                    tau_cmd: np.ndarray, start: int) -> list[Evidence | None]:
     """:func:`evidence` of B runs at once: t (N,) the instants they share, e, de, tau,
-    tau_cmd (B, N, nv), one fit window from ``start``: the same reductions over the rows
-    axis of the stacked arrays instead of B x each (about 25 numpy calls in all against
-    some 40 per run). None for an arm whose window holds a non-finite e or ė (its own
-    :func:`evidence` says what it is)."""
+    tau_cmd (B, N, nv), one fit window from ``start``: the same numbers from reductions over
+    the rows axis of the stacked arrays, in fewer passes over them (each piece's max |x|
+    as |max(max x, -min x)|, which also says whether the piece is finite: a NaN or an inf
+    reaches the piece's max or min). None for an arm whose window holds a non-finite e or
+    ė (its own :func:`evidence` says what it is). A few arms at a time keep the arrays in
+    cache (:func:`tddob.loop.outcome.batch_given` takes 8)."""
     B, N, _ = e.shape
     n = N - start
     if n < MIN_SAMPLES or B == 0:
         return [None] * B
-    ew, dw = e[:, start:], de[:, start:]
-    ok = np.isfinite(ew).all(axis=(1, 2)) & np.isfinite(dw).all(axis=(1, 2))
-    if not ok.all():  # (a completed run is finite: this is the rare case, a copy)
-        keep = np.flatnonzero(ok)
-        some = batch_evidence(t, e[keep], de[keep], tau[keep], tau_cmd[keep], start)
-        out: list[Evidence | None] = [None] * B
-        for i, b in enumerate(keep.tolist()):
-            out[b] = some[i]
-        return out
     tw = t[start:]
     edges = np.linspace(0, n, N_WINDOWS + 1).astype(int)
     span = float(tw[-1] - tw[0])
     centres = piece_centres(tw, edges)
-    env = np.maximum.reduceat(np.abs(ew), edges[:-1], axis=1).max(axis=2)
-    env_d = np.maximum.reduceat(np.abs(dw), edges[:-1], axis=1).max(axis=2)
-    last = ew[:, edges[-2]:]
+    cuts = start + edges[:-1]
+    if start:  # the rows before the window as one more piece (for the run's largest |e|)
+        cuts = np.concatenate(([0], cuts))
+    peak_e = _piece_peaks(e, cuts)  # (B, pieces)
+    env, env_d = peak_e[:, -N_WINDOWS:], _piece_peaks(de, start + edges[:-1])
+    ok = np.isfinite(env).all(axis=1) & np.isfinite(env_d).all(axis=1)
+    e_peak = peak_e.max(axis=1).tolist()
+    last = e[:, start + edges[-2]:]
     swing = last - last.mean(axis=1)[:, None]
     j = np.abs(swing).max(axis=1).argmax(axis=1)
     arm = np.arange(B)
@@ -460,14 +458,24 @@ def batch_evidence(t: np.ndarray, e: np.ndarray, de: np.ndarray, tau: np.ndarray
     crossings = np.count_nonzero(np.diff(np.signbit(sj), axis=1), axis=1).tolist()
     amplitude = (0.5 * (lj.max(axis=1) - lj.min(axis=1))).tolist()
     swing_peak = np.abs(sj).max(axis=1).tolist()
-    e_peak = np.abs(e).max(axis=(1, 2)).tolist()
     piece = float(tw[-1] - tw[edges[-2]])
     window = (float(tw[0]), float(tw[-1]))
     rows = torque_rows_batch(tau[:, start:], tau_cmd[:, start:], edges)
     return [Evidence(start, edges, window, span, centres, env[b], env_d[b],
                      crossings[b] / (2 * piece) if crossings[b] >= 2 and piece > 0
                      else math.nan, amplitude[b], swing_peak[b], crossings[b], e_peak[b],
-                     rows[b]) for b in range(B)]
+                     rows[b]) if ok[b] else None for b in range(B)]
+
+
+def _piece_peaks(x: np.ndarray, cuts: np.ndarray) -> np.ndarray:
+    """max |x| over each piece [cuts[i], cuts[i + 1]) (the last to the end) and the joints
+    of x (B, N, nv): |max(max x, -min x)| (the same number as max |x|, a NaN or an inf
+    included; the outer | | makes an all-zero piece +0.0 as |x|'s), without |x|'s copy."""
+    hi = np.maximum.reduceat(x, cuts, axis=1)
+    lo = np.minimum.reduceat(x, cuts, axis=1)
+    np.negative(lo, out=lo)
+    np.maximum(hi, lo, out=hi)
+    return np.abs(hi.max(axis=2))
 
 
 def envelope_verdict(t: Any, e: Any, de: Any = None, *, start: int = 0,
@@ -537,7 +545,8 @@ def envelope_verdict(t: Any, e: Any, de: Any = None, *, start: int = 0,
     return Verdict("settling", **common)
 
 
-def run_verdict(t: np.ndarray, error: np.ndarray, de: np.ndarray | None, v_ref: np.ndarray,
+def run_verdict(t: np.ndarray, error: np.ndarray | None, de: np.ndarray | None,
+                v_ref: np.ndarray,
                 a_ref: np.ndarray, *, diverged: bool, clipped: Any = None,
                 plant: dict[str, Any] | None = None,
                 robot: Robot | None = None, controller: dict[str, Any] | None = None,
@@ -550,7 +559,8 @@ def run_verdict(t: np.ndarray, error: np.ndarray, de: np.ndarray | None, v_ref: 
     (the metadata's spec dict) and ``q`` are given, and the loop as integrated when
     ``integrator`` and ``substeps`` are: what :func:`tddob.simulate` stores. ``plant`` is
     ``Plant.describe()``; ``given``: the arrays' :class:`Evidence` when already known (a
-    batch's: then its fit window, from the same :func:`fit_window`)."""
+    batch's: then its fit window, from the same :func:`fit_window`; ``error`` and ``de``
+    are not read and may be None)."""
     plant = plant or {}
     if given is not None:
         start = given.start

@@ -740,9 +740,8 @@ def _batch_given(cfg: Any, runs: list[Any], results: list[Any]) -> dict[int, dic
         return {}
     t = runs[arms[0]][0].t
     arms = [b for b in arms if np.array_equal(runs[b][0].t, t)]
-    sel: Any = slice(None) if len(arms) == len(runs) else np.asarray(arms)
-    fields = {name: block[sel, i] for i, name in enumerate(LOG_FIELDS) if name in _GIVEN}
-    return dict(zip(arms, batch_given({"t": t, **fields}), strict=True))
+    fields = {name: block[:, i] for i, name in enumerate(LOG_FIELDS) if name in _GIVEN}
+    return batch_given({"t": t, **fields}, arms)
 
 
 #: the fields batch_given reads

@@ -12,7 +12,8 @@ import numpy as np
 
 from tddob.references import new_sample
 
-__all__ = ["assess", "batch_given", "velocity_violations", "position_violations", "joint_units",
+__all__ = ["assess", "batch_given", "GIVEN_ARMS", "velocity_violations", "position_violations",
+           "joint_units",
            "misbehaves", "robot_facts"]
 
 #: the verdict kinds a completed run's message names in capitals, and that make it
@@ -94,39 +95,51 @@ def _top(high: np.ndarray, low: np.ndarray) -> np.ndarray:
     return np.abs(np.maximum(high, -low))
 
 
-def batch_given(arrays: dict[str, np.ndarray]) -> list[dict[str, Any]]:
-    """What :func:`assess` reads of B completed runs' rows, computed for all of them at
-    once from their stacked arrays (``t`` (N,), shared; every other field (B, N, nv)):
-    per arm ``e`` = q_ref - theta, ``de`` = v_ref - v (views into two (B, N, nv) arrays),
-    the verdict's ``evidence`` (:func:`tddob.judgment.verdict.batch_evidence`, arms
-    grouped by their fit window's start), ``v_top`` max |v| and ``theta_range`` theta's
-    (min, max) per joint: the same reductions over the rows axis as each run's own, so the
-    same numbers."""
+#: arms whose rows batch_given reduces at once (their arrays stay in cache: at 64 arms of
+#: 3001 x 7 rows each stacked field is 11 MB, and numpy's passes over it cost more than
+#: the calls they save)
+GIVEN_ARMS = 8
+
+
+def batch_given(arrays: dict[str, np.ndarray], arms: list[int]
+                ) -> dict[int, dict[str, Any]]:
+    """What :func:`assess` reads of the rows of the completed runs ``arms`` of a batch,
+    computed for ``GIVEN_ARMS`` of them at a time from the batch's stacked arrays (``t``
+    (N,), shared by those arms; every other field (B, N, nv), views of its log block): per
+    arm the verdict's ``evidence`` (:func:`tddob.judgment.verdict.batch_evidence` of
+    e = q_ref - theta and ė = v_ref - v, arms grouped by their fit window's start),
+    ``v_top`` max |v| and ``theta_range`` theta's (min, max) per joint: the same numbers
+    as each run's own."""
     from tddob.judgment.verdict import batch_evidence, fit_starts
 
     t, theta, v = arrays["t"], arrays["theta"], arrays["v"]
-    e = arrays["q_ref"] - theta
-    de = arrays["v_ref"] - v
-    starts = fit_starts(arrays["v_ref"], arrays["a_ref"]) if t.size else \
-        np.zeros(theta.shape[0], dtype=int)
-    evidence: list[Any] = [None] * theta.shape[0]
+    _, N, nv = theta.shape
+    out: dict[int, dict[str, Any]] = {}
+    if not N or not arms:
+        return out
+    chosen = np.asarray(arms)
+    starts = fit_starts(arrays["v_ref"][chosen], arrays["a_ref"][chosen]) \
+        if len(arms) < theta.shape[0] else fit_starts(arrays["v_ref"], arrays["a_ref"])
+    e, de = np.empty((GIVEN_ARMS, N, nv)), np.empty((GIVEN_ARMS, N, nv))
     for start in np.unique(starts).tolist():
-        arms = np.flatnonzero(starts == start)
-        sel = slice(None) if arms.size == starts.size else arms
-        got = batch_evidence(t, e[sel], de[sel], arrays["tau_applied"][sel],
-                             arrays["tau_cmd"][sel], int(start))
-        for b, ev in zip(arms.tolist(), got, strict=True):
-            evidence[b] = ev
-    out = []
-    if t.size:
-        top = _top(np.maximum.reduceat(v, _FIRST, axis=1)[:, 0],
-                   np.minimum.reduceat(v, _FIRST, axis=1)[:, 0])
-        low = np.minimum.reduceat(theta, _FIRST, axis=1)[:, 0]
-        high = np.maximum.reduceat(theta, _FIRST, axis=1)[:, 0]
-    for b in range(theta.shape[0]):
-        out.append({"e": e[b], "de": de[b], "evidence": evidence[b]} if not t.size else
-                   {"e": e[b], "de": de[b], "evidence": evidence[b], "v_top": top[b],
-                    "theta_range": (low[b], high[b])})
+        group = chosen[starts == start]
+        for i in range(0, group.size, GIVEN_ARMS):
+            part = group[i:i + GIVEN_ARMS]
+            k = part.size
+            # (consecutive arms as a slice: views of the batch's block, no copy)
+            sel: Any = slice(int(part[0]), int(part[-1]) + 1) \
+                if part[-1] - part[0] == k - 1 else part
+            th, vv = theta[sel], v[sel]
+            np.subtract(arrays["q_ref"][sel], th, out=e[:k])
+            np.subtract(arrays["v_ref"][sel], vv, out=de[:k])
+            got = batch_evidence(t, e[:k], de[:k], arrays["tau_applied"][sel],
+                                 arrays["tau_cmd"][sel], int(start))
+            top = _top(np.maximum.reduceat(vv, _FIRST, axis=1)[:, 0],
+                       np.minimum.reduceat(vv, _FIRST, axis=1)[:, 0])
+            low = np.minimum.reduceat(th, _FIRST, axis=1)[:, 0]
+            high = np.maximum.reduceat(th, _FIRST, axis=1)[:, 0]
+            for c, b in enumerate(part.tolist()):
+                out[b] = {"evidence": got[c], "v_top": top[c], "theta_range": (low[c], high[c])}
     return out
 
 
@@ -213,15 +226,16 @@ def _verdict(arrays: dict[str, np.ndarray], robot: Any, plant: Any, reference: A
     ref = new_sample(robot.nv)
     reference.sample(metadata["n_steps"] * metadata["T"], ref)
     given = given or {}
-    e = given["e"] if "e" in given else arrays["q_ref"] - _theta(arrays)
-    de = given["de"] if "de" in given else arrays["v_ref"] - arrays["v"]
+    known = given.get("evidence")  # (then the errors themselves are not read)
+    e = None if known is not None else arrays["q_ref"] - _theta(arrays)
+    de = None if known is not None else arrays["v_ref"] - arrays["v"]
     v = run_verdict(arrays["t"], e, de, arrays["v_ref"],
                     arrays["a_ref"], diverged=diverged_at is not None,
                     plant=metadata["plant"], robot=robot, controller=metadata["controller"],
                     q=ref.q.copy(), controller_object=controller,
                     tau=arrays["tau_applied"], tau_cmd=arrays["tau_cmd"],
                     integrator=metadata.get("integrator"), substeps=metadata.get("substeps"),
-                    given=given.get("evidence"))
+                    given=known)
     return {**v.to_dict(), "text": v.text()}
 
 
