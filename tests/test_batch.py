@@ -192,3 +192,22 @@ def test_an_arm_with_a_mimic_joint_batches_arm_by_arm_and_equals_single_runs():
                           check_reference="ignore", substeps=br[b].metadata["substeps"])
         assert single.diverged_at is None  # completed (success: the verdict too)
         assert_same(single, br[b])
+
+
+def test_rows_fold_is_the_reduction_over_rows():
+    """outcome._rows_fold (max / min over each arm's rows, k rows at a time) is op.reduce
+    over the rows axis exactly, for row counts below, at and above multiples of k, with a
+    NaN and -0.0 / 0.0 columns."""
+    from tddob.loop.outcome import _rows_fold
+
+    rng = np.random.default_rng(5)
+    for n in (1, 3, 64, 65, 200, 3001):
+        x = rng.standard_normal((3, n, 7))
+        x[1, :, 2] = -0.0
+        x[1, n // 2, 3] = np.nan
+        x[2, :, 4] = 0.0
+        for op in (np.maximum, np.minimum):
+            for k in (1, 4, 64):
+                got, want = _rows_fold(op, x, k), op.reduce(x, axis=1)
+                np.testing.assert_array_equal(got, want)
+                assert np.array_equal(np.signbit(got), np.signbit(want))

@@ -456,7 +456,7 @@ def test_kernel_batch_results_equal_each_arm_alone(two_link: Robot,
     given: list[int] = []
     real = batched.batch_given
     monkeypatch.setattr(batched, "batch_given",
-                        lambda a, arms: given.append(len(arms)) or real(a, arms))
+                        lambda a, arms, starts: given.append(len(arms)) or real(a, arms, starts))
     kw = dict(duration=1.5, q0=Q0, check_reference="ignore", substeps=1, v_bound=50.0)
     br = simulate_batch([a[0] for a in arms], [make(b) for b in range(len(arms))], refs,
                         T=T, seeds=list(range(30, 30 + len(arms))), threads=1, **kw)

@@ -71,7 +71,7 @@ from tddob.loop.contract import (
     spec_dict,
 )
 from tddob.loop.fused import law_of
-from tddob.loop.kernel import batch_block, batch_unsupported, run_batch
+from tddob.loop.kernel import _ref_key, batch_block, batch_unsupported, run_batch
 from tddob.loop.outcome import batch_given
 from tddob.model.robot import forward_dynamics_function
 from tddob.plant import Plant, sign_or_tanh
@@ -715,7 +715,7 @@ def _kernel_batch(s: _Setup) -> BatchResult:
 
     with one_blas_thread():
         runs, wall = run_batch(s, done)
-        given = _batch_given(cfg, runs, results)
+        given = _batch_given(s, runs, results)
         for b, (logbook, out, arm) in enumerate(runs):
             if results[b] is None:
                 done(b, logbook, out, arm, wall, given.get(b))
@@ -725,7 +725,7 @@ def _kernel_batch(s: _Setup) -> BatchResult:
                        groups=model_groups(s.plist))
 
 
-def _batch_given(cfg: Any, runs: list[Any], results: list[Any]) -> dict[int, dict[str, Any]]:
+def _batch_given(s: _Setup, runs: list[Any], results: list[Any]) -> dict[int, dict[str, Any]]:
     """What the Results of a kernel batch's completed arms (whole logs, the same instants)
     read of their rows, computed for all of them at once from the batch's one log block
     (:func:`tddob.loop.outcome.batch_given`; per arm, keyed by its index): the pooled
@@ -735,13 +735,23 @@ def _batch_given(cfg: Any, runs: list[Any], results: list[Any]) -> dict[int, dic
     if block is None:
         return {}
     arms = [b for b, (log, out, _) in enumerate(runs) if results[b] is None
-            and out["diverged_at"] is None and log.rows == cfg.n_rows]
+            and out["diverged_at"] is None and log.rows == s.cfg.n_rows]
     if not arms:
         return {}
     t = runs[arms[0]][0].t
     arms = [b for b in arms if np.array_equal(runs[b][0].t, t)]
     fields = {name: block[:, i] for i, name in enumerate(LOG_FIELDS) if name in _GIVEN}
-    return batch_given({"t": t, **fields}, arms)
+    # arms whose references are equal logged the rows of one buffer (kernel._ref_key):
+    # their fit window is found once
+    from tddob.judgment.verdict import fit_window
+
+    keys = [_ref_key(s.rlist[b]) for b in arms]
+    known: dict[Any, int] = {}
+    for b, key in zip(arms, keys, strict=True):
+        if key not in known:
+            known[key] = fit_window(t, fields["v_ref"][b], fields["a_ref"][b])[0]
+    starts = np.array([known[key] for key in keys])
+    return batch_given({"t": t, **fields}, arms, starts)
 
 
 #: the fields batch_given reads

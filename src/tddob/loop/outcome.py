@@ -101,15 +101,31 @@ def _top(high: np.ndarray, low: np.ndarray) -> np.ndarray:
 GIVEN_ARMS = 8
 
 
-def batch_given(arrays: dict[str, np.ndarray], arms: list[int]
-                ) -> dict[int, dict[str, Any]]:
+def _rows_fold(op: np.ufunc, x: np.ndarray, k: int = 64) -> np.ndarray:
+    """op.reduce of x (B, N, nv) over its rows, op np.maximum or np.minimum (exact in any
+    order): each arm's rows contiguous (a field of a log block), k rows at a time as one
+    row of k nv entries (numpy's reduction over rows steps nv entries at a time: 2x
+    slower on 7 columns)."""
+    B, n, nv = x.shape
+    m = n // k
+    out = op.reduce(op.reduce(x[:, :m * k].reshape(B, m, k * nv), axis=1)
+                    .reshape(B, k, nv), axis=1) if m else op.reduce(x, axis=1)
+    if m and m * k < n:
+        op(out, op.reduce(x[:, m * k:], axis=1), out=out)
+    return out
+
+
+def batch_given(arrays: dict[str, np.ndarray], arms: list[int],
+                starts: np.ndarray | None = None) -> dict[int, dict[str, Any]]:
     """What :func:`assess` reads of the rows of the completed runs ``arms`` of a batch,
     computed for ``GIVEN_ARMS`` of them at a time from the batch's stacked arrays (``t``
     (N,), shared by those arms; every other field (B, N, nv), views of its log block): per
     arm the verdict's ``evidence`` (:func:`tddob.judgment.verdict.batch_evidence` of
     e = q_ref - theta and ė = v_ref - v, arms grouped by their fit window's start),
     ``v_top`` max |v| and ``theta_range`` theta's (min, max) per joint: the same numbers
-    as each run's own."""
+    as each run's own. ``starts``: the arms' fit windows' starts when known (arms whose
+    references logged the same rows share theirs), else :func:`fit_starts` of their
+    rows."""
     from tddob.judgment.verdict import batch_evidence, fit_starts
 
     t, theta, v = arrays["t"], arrays["theta"], arrays["v"]
@@ -118,8 +134,9 @@ def batch_given(arrays: dict[str, np.ndarray], arms: list[int]
     if not N or not arms:
         return out
     chosen = np.asarray(arms)
-    starts = fit_starts(arrays["v_ref"][chosen], arrays["a_ref"][chosen]) \
-        if len(arms) < theta.shape[0] else fit_starts(arrays["v_ref"], arrays["a_ref"])
+    if starts is None:
+        starts = fit_starts(arrays["v_ref"][chosen], arrays["a_ref"][chosen]) \
+            if len(arms) < theta.shape[0] else fit_starts(arrays["v_ref"], arrays["a_ref"])
     e, de = np.empty((GIVEN_ARMS, N, nv)), np.empty((GIVEN_ARMS, N, nv))
     for start in np.unique(starts).tolist():
         group = chosen[starts == start]
@@ -134,10 +151,8 @@ def batch_given(arrays: dict[str, np.ndarray], arms: list[int]
             np.subtract(arrays["v_ref"][sel], vv, out=de[:k])
             got = batch_evidence(t, e[:k], de[:k], arrays["tau_applied"][sel],
                                  arrays["tau_cmd"][sel], int(start))
-            top = _top(np.maximum.reduceat(vv, _FIRST, axis=1)[:, 0],
-                       np.minimum.reduceat(vv, _FIRST, axis=1)[:, 0])
-            low = np.minimum.reduceat(th, _FIRST, axis=1)[:, 0]
-            high = np.maximum.reduceat(th, _FIRST, axis=1)[:, 0]
+            top = _top(_rows_fold(np.maximum, vv), _rows_fold(np.minimum, vv))
+            low, high = _rows_fold(np.minimum, th), _rows_fold(np.maximum, th)
             for c, b in enumerate(part.tolist()):
                 out[b] = {"evidence": got[c], "v_top": top[c], "theta_range": (low[c], high[c])}
     return out
