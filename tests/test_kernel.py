@@ -425,14 +425,20 @@ def test_kernel_batch_shared_reference_and_a_diverging_arm(
 
 
 @needs_kernel
-def test_kernel_batch_results_equal_each_arm_alone(two_link: Robot,
+@pytest.mark.parametrize(("block_arms", "given_arms"), [(8, 8), (3, 2)])
+def test_kernel_batch_results_equal_each_arm_alone(two_link: Robot, block_arms: int,
+                                                   given_arms: int,
                                                    monkeypatch: pytest.MonkeyPatch) -> None:
     """A batch run in step makes its completed arms' verdict evidence and limit checks for
     all of them at once (outcome.batch_given over the batch's one log block): every arm's
     Result (arrays, message, success, verdict, every metadata entry but the batch's own
     and the wall time) is simulate() of that arm alone, bit for bit, for arms that settle,
-    chatter, saturate, grow, follow another reference (another fit window) and diverge."""
-    from tddob.loop import batched
+    chatter, saturate, grow, follow another reference (another fit window) and diverge;
+    the logs in one block or in blocks of 3 arms, reduced 8 or 2 arms at a time."""
+    from tddob.loop import batched, outcome
+
+    monkeypatch.setattr(kernel_loop, "BLOCK_ARMS", block_arms)
+    monkeypatch.setattr(outcome, "GIVEN_ARMS", given_arms)
 
     fr = Friction(Fc=2.0, Fv=1.0, smooth_velocity=0.5)
     noisy = Sensors(position_noise=1e-5, velocity_noise=1e-4)
@@ -460,7 +466,8 @@ def test_kernel_batch_results_equal_each_arm_alone(two_link: Robot,
     kw = dict(duration=1.5, q0=Q0, check_reference="ignore", substeps=1, v_bound=50.0)
     br = simulate_batch([a[0] for a in arms], [make(b) for b in range(len(arms))], refs,
                         T=T, seeds=list(range(30, 30 + len(arms))), threads=1, **kw)
-    assert given == [len(arms) - 1]  # every completed arm at once, the diverged one alone
+    # every completed arm of a block at once (the diverged arm 5 alone)
+    assert given == ([6] if block_arms == 8 else [3, 2, 1])
     for b, (plant, _, _, kind) in enumerate(arms):
         one = simulate(plant, make(b), refs[b], seed=30 + b, loop="kernel", **kw)
         got = br[b]

@@ -71,7 +71,7 @@ from tddob.loop.contract import (
     spec_dict,
 )
 from tddob.loop.fused import law_of
-from tddob.loop.kernel import _ref_key, batch_block, batch_unsupported, run_batch
+from tddob.loop.kernel import _ref_key, batch_blocks, batch_unsupported, run_batch
 from tddob.loop.outcome import batch_given
 from tddob.model.robot import forward_dynamics_function
 from tddob.plant import Plant, sign_or_tanh
@@ -727,31 +727,37 @@ def _kernel_batch(s: _Setup) -> BatchResult:
 
 def _batch_given(s: _Setup, runs: list[Any], results: list[Any]) -> dict[int, dict[str, Any]]:
     """What the Results of a kernel batch's completed arms (whole logs, the same instants)
-    read of their rows, computed for all of them at once from the batch's one log block
+    read of their rows, computed for the arms of each of the batch's log blocks at once
     (:func:`tddob.loop.outcome.batch_given`; per arm, keyed by its index): the pooled
     batch's arms (their Results made as they finish), a diverged arm and the other arms
     take their own path."""
-    block = batch_block([log for log, _, _ in runs])
-    if block is None:
-        return {}
-    arms = [b for b, (log, out, _) in enumerate(runs) if results[b] is None
-            and out["diverged_at"] is None and log.rows == s.cfg.n_rows]
-    if not arms:
-        return {}
-    t = runs[arms[0]][0].t
-    arms = [b for b in arms if np.array_equal(runs[b][0].t, t)]
-    fields = {name: block[:, i] for i, name in enumerate(LOG_FIELDS) if name in _GIVEN}
-    # arms whose references are equal logged the rows of one buffer (kernel._ref_key):
-    # their fit window is found once
     from tddob.judgment.verdict import fit_window
 
-    keys = [_ref_key(s.rlist[b]) for b in arms]
+    blocks = batch_blocks([log for log, _, _ in runs])
+    if not blocks:
+        return {}
+    done = [b for b, (log, out, _) in enumerate(runs) if results[b] is None
+            and out["diverged_at"] is None and log.rows == s.cfg.n_rows]
+    if not done:
+        return {}
+    t = runs[done[0]][0].t
+    done = [b for b in done if np.array_equal(runs[b][0].t, t)]
+    # arms whose references are equal logged the rows of one buffer (kernel._ref_key):
+    # their fit window is found once
     known: dict[Any, int] = {}
-    for b, key in zip(arms, keys, strict=True):
-        if key not in known:
-            known[key] = fit_window(t, fields["v_ref"][b], fields["a_ref"][b])[0]
-    starts = np.array([known[key] for key in keys])
-    return batch_given({"t": t, **fields}, arms, starts)
+    given: dict[int, dict[str, Any]] = {}
+    for first, block in blocks:
+        fields = {name: block[:, i] for i, name in enumerate(LOG_FIELDS) if name in _GIVEN}
+        arms = [b - first for b in done if first <= b < first + block.shape[0]]
+        if not arms:
+            continue
+        keys = [_ref_key(s.rlist[first + b]) for b in arms]
+        for b, key in zip(arms, keys, strict=True):
+            if key not in known:
+                known[key] = fit_window(t, fields["v_ref"][b], fields["a_ref"][b])[0]
+        got = batch_given({"t": t, **fields}, arms, np.array([known[key] for key in keys]))
+        given.update({first + b: g for b, g in got.items()})
+    return given
 
 
 #: the fields batch_given reads

@@ -49,7 +49,7 @@ from tddob.plant import SensorState
 from tddob.references import content_key
 
 __all__ = ["run_kernel", "unsupported", "dynamics", "ROWS", "run_batch", "batch_unsupported",
-           "batch_block",
+           "batch_blocks", "BLOCK_ARMS",
            "KernelArm", "chunk_rows"]
 
 log = logging.getLogger("tddob.loop")
@@ -410,16 +410,19 @@ def _arm_maker(ext: Any, s: Any, arms: list[Arm]) -> Callable[..., KernelArm]:
 def _run_in_step(ext: Any, s: Any, make: Callable[..., KernelArm], rows: int,
                  progress: _Progress) -> list[KernelArm]:
     """Every arm chunk by chunk, in step (each running arm at the same instant): Python
-    fills every running arm's inputs, then one ``run_arms`` call runs them. The arms' logs
-    are the parts of one (B, fields, rows, nv) block (:func:`batch_block` finds it), so
-    that their Results can read a field of every arm as one array."""
+    fills every running arm's inputs, then one ``run_arms`` call runs them. The logs of
+    each ``BLOCK_ARMS`` consecutive arms are the parts of one (arms, fields, rows, nv)
+    block (:func:`batch_blocks` finds them), so that their Results can read a field of
+    those arms as one array (and a Result kept alone keeps at most that many arms' logs)."""
     keys = [_ref_key(ref) for ref in s.rlist]
     refs: dict[Any, np.ndarray] = {}  # arms following equal references share one buffer
     runs: list[KernelArm] = []
-    block = (np.empty((s.nB, len(LOG_FIELDS), s.cfg.n_rows, s.nv))
-             if LOG_LAYOUT == "fields" else None)
+    block = None
     for b in range(s.nB):
-        runs.append(make(b, rows, refs.get(keys[b]), None if block is None else block[b]))
+        if LOG_LAYOUT == "fields" and b % BLOCK_ARMS == 0:
+            block = np.empty((min(BLOCK_ARMS, s.nB - b), len(LOG_FIELDS), s.cfg.n_rows, s.nv))
+        runs.append(make(b, rows, refs.get(keys[b]),
+                         None if block is None else block[b % BLOCK_ARMS]))
         refs.setdefault(keys[b], runs[-1].ref)
     while True:
         live = [b for b, run in enumerate(runs) if run.running]
@@ -435,17 +438,31 @@ def _run_in_step(ext: Any, s: Any, make: Callable[..., KernelArm], rows: int,
         progress.add(sum(runs[b].k - k0 for b in live))
 
 
-def batch_block(logs: list[Log]) -> np.ndarray | None:
-    """The (B, fields, rows, nv) block whose parts are these B logs' blocks, in order (a
-    batch run in step, :func:`_run_in_step`), else None (the pooled arms' own blocks)."""
-    base = logs[0].block.base if logs and logs[0].layout == "fields" else None
-    if base is None or base.ndim != 4 or base.shape[0] != len(logs):
-        return None
-    for b, log in enumerate(logs):
-        if log.block.base is not base or \
-                log.block.ctypes.data != base.ctypes.data + b * base.strides[0]:
-            return None
-    return base
+#: arms of a batch run in step whose logs share one block (outcome.batch_given reads them
+#: together: 8 arms' fields stay in cache, where numpy's passes over 64 arms' 11 MB of
+#: one field cost more than the calls they save)
+BLOCK_ARMS = 8
+
+
+def batch_blocks(logs: list[Log]) -> list[tuple[int, np.ndarray]]:
+    """The (arms, fields, rows, nv) blocks whose parts are these logs' blocks, each with
+    the index of its first arm (a batch run in step, :func:`_run_in_step`, whose
+    consecutive arms share them); [] where a log is not such a part (the pooled arms'
+    own blocks)."""
+    out: list[tuple[int, np.ndarray]] = []
+    b = 0
+    while b < len(logs):
+        base = logs[b].block.base if logs[b].layout == "fields" else None
+        if base is None or base.ndim != 4 or b + base.shape[0] > len(logs):
+            return []
+        for i in range(base.shape[0]):
+            part = logs[b + i].block
+            if part.base is not base or \
+                    part.ctypes.data != base.ctypes.data + i * base.strides[0]:
+                return []
+        out.append((b, base))
+        b += base.shape[0]
+    return out
 
 
 def _run_pooled(ext: Any, s: Any, make: Callable[..., KernelArm], rows: int, size: int,
