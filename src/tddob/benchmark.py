@@ -353,8 +353,9 @@ def batched(*, quick: bool = False, robot_name: str = "panda", B: int = BATCH_SI
     """B arms stepped together, one controller object per arm, per-arm seeds: the whole
     simulate_batch() call per arm-period / abaInParallel's per-arm cost at the same B.
 
-    Each repeat is paired with a burst of abaInParallel timed just before it, as in
-    :func:`headline`; the thread comparison alternates one and two threads.
+    Each repeat is paired with a burst of abaInParallel timed just before it, and each
+    row's batch runs once untimed first, as in :func:`headline`; the thread comparison
+    alternates one and two threads.
 
     Returns:
         ``B``, ``abaInParallel_per_arm_us`` (the median burst) and ``rows`` as in
@@ -395,6 +396,9 @@ def batched(*, quick: bool = False, robot_name: str = "panda", B: int = BATCH_SI
             kw = {k: v for k, v in arms[0].sim_kwargs.items()
                   if k not in ("q0", "v0", "seed", "loop")}
             walls, ratios, cpu_ratios = [], [], []
+            simulate_batch([a.plant for a in arms], [a.controller for a in arms],  # warm-up,
+                           [a.reference for a in arms], q0=np.array([a.q0 for a in arms]),
+                           v0=np.zeros((B, nv)), seeds=list(range(B)), **kw)  # as headline's
             for _ in range(repeats):
                 t_par = per_arm()
                 bursts.append(t_par)
@@ -424,6 +428,9 @@ def batched(*, quick: bool = False, robot_name: str = "panda", B: int = BATCH_SI
                       seed=i).build(cache=True) for i in range(B)]
     kw = {k: v for k, v in arms[0].sim_kwargs.items() if k not in ("q0", "v0", "seed", "loop")}
     runs: dict[int, list[float]] = {1: [], 2: []}
+    simulate_batch([a.plant for a in arms], [a.controller for a in arms],  # warm-up
+                   [a.reference for a in arms], q0=np.array([a.q0 for a in arms]),
+                   v0=np.zeros((B, nv)), seeds=list(range(B)), threads=2, **kw)
     for _ in range(repeats):
         for threads in (1, 2):
             t0 = time.perf_counter()
