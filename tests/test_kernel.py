@@ -518,28 +518,24 @@ def test_kernel_batch_pooled_equals_each_arm_alone(two_link: Robot,
 
 
 @needs_kernel
-def test_kernel_log_is_field_major(two_link: Robot, monkeypatch: pytest.MonkeyPatch) -> None:
-    """The kernel writes its log field-major (each Result array one contiguous (N, nv)
-    block of the log, no copy), bit for bit what it writes row-major (Log "rows", kept to
-    measure against), logging every third instant."""
+def test_kernel_log_is_field_major(two_link: Robot) -> None:
+    """The kernel writes its log field-major: each Result array is one contiguous (N, nv)
+    block of the log (no copy), equal to the reference loop's, logging every third
+    instant."""
     plant = Plant(two_link, **PLANTS["quantised_noisy+stribeck"])
     name, params, mhat = LAWS[2]  # TD DOB with the (noisy) accelerometer: d_hat logged
     ref = Quintic(Q0, QF, 0.2)
     runs: dict[str, Any] = {}
-    for layout in ("rows", "fields"):
-        monkeypatch.setattr(kernel_loop, "LOG_LAYOUT", layout)
-        runs[layout] = simulate(plant, build(name, nv=2, Mhat=mhat, T=T, Kp=100.0, Kd=20.0,
-                                             **params),
-                                ref, duration=0.3, q0=Q0, seed=5, log_every=3,
-                                check_reference="ignore", loop="kernel")
-    rows, fields = runs["rows"], runs["fields"]
+    for loop in ("reference", "kernel"):
+        runs[loop] = simulate(plant, build(name, nv=2, Mhat=mhat, T=T, Kp=100.0, Kd=20.0,
+                                           **params),
+                              ref, duration=0.3, q0=Q0, seed=5, log_every=3,
+                              check_reference="ignore", loop=loop)
+    fields = runs["kernel"]
     assert len(fields) == 101 and fields.d_hat is not None
-    assert (rows.message, rows.metadata["verdict"]) == (fields.message,
-                                                        fields.metadata["verdict"])
+    assert_same(fields, runs["reference"])
     for f in ("t", "q", "theta", "v", "a", "tau_cmd", "tau_applied", "q_ref", "v_ref",
               "a_ref", "friction", "disturbance", "d_hat"):
-        assert np.array_equal(getattr(rows, f), getattr(fields, f)), f
         assert getattr(fields, f).flags.c_contiguous, f
-    assert not rows.theta.flags.c_contiguous  # (the row-major log's columns are strided)
     base = fields.theta.base
     assert all(np.shares_memory(getattr(fields, f), base) for f in ("v", "a", "friction"))

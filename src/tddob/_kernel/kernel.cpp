@@ -325,9 +325,8 @@ struct Arm {
     need(!c.disturbance || (dist.cols() == n && dist.rows() >= ref.rows() * evaluations()),
          "dist must have a row per evaluation time of every instant");
     need(noise.rows() >= ref.rows(), "noise must have a row per instant");
-    need((block.cols() == n && block.rows() == 10 * times.size()) ||
-             (block.cols() == 10 * n && block.rows() == times.size()),
-         "the log's shape");
+    need(block.cols() == n && block.rows() == 10 * times.size(),
+         "the log must be field-major, (10 rows, nv)");
     need(!c.has_dhat || (dhat.rows() == times.size() && dhat.cols() == c.D.rows() - n),
          "the d_hat log's shape");
     need(g_prev.size() == n, "g_prev must have nv entries");
@@ -595,10 +594,7 @@ void log_row(Run &s, double t, Index i) {
   const Index row = static_cast<Index>(s.counters[1]);
   const Index L = s.times.size();  // the log is field-major: field f of row `row` is
   s.times[row] = t;                // the block's row f L + row (each field contiguous)
-  const bool by_field = s.block.cols() == n;  // (else rows: field f at columns f n ..)
-  auto field = [&](Index f) {
-    return by_field ? s.block.block(f * L + row, 0, 1, n) : s.block.block(row, f * n, 1, n);
-  };
+  auto field = [&](Index f) { return s.block.block(f * L + row, 0, 1, n); };
   field(0) = s.theta.transpose();
   field(1) = s.v.transpose();
   field(2) = w.a.transpose();

@@ -57,9 +57,6 @@ log = logging.getLogger("tddob.loop")
 #: instants per kernel call at most: a multiple of the sensors' draw chunk
 #: (SensorState.CHUNK), so each chunk's noise is one Generator call giving the same numbers
 ROWS = 4096
-#: the kernel's log layout (:class:`~tddob.loop.contract.Log`): "fields", each field one
-#: contiguous (rows, nv) array; the kernel writes "rows" too (kept to measure against)
-LOG_LAYOUT = "fields"
 #: a batch's input buffers (reference, noise, disturbance of every arm) stay under this
 BUFFER_BYTES = 32 << 20
 _ACCELERATION = {None: 0, "sensor": 1, "ideal": 2}
@@ -224,12 +221,10 @@ class KernelArm:
                         else arm.limited.view(np.uint8))
         self.counters = np.zeros(5, dtype=np.int64)
         # the log field-major (each Result array contiguous): the kernel writes field f of
-        # row r at row f rows + r of (10 rows, nv) (a "rows" Log: (rows, 10 nv) rows)
-        self.log = Log(cfg.n_rows, n, d_hat=law.has_estimate, layout=LOG_LAYOUT,
-                       block=block if LOG_LAYOUT == "fields" else None)
+        # row r at row f rows + r of (10 rows, nv)
+        self.log = Log(cfg.n_rows, n, d_hat=law.has_estimate, layout="fields", block=block)
         self.log.seen[()] = law.has_estimate
-        block = (self.log.block.reshape(-1, n) if self.log.layout == "fields"
-                 else self.log.block.reshape(cfg.n_rows, -1))
+        block = self.log.block.reshape(-1, n)
         dhat = self.log.d_hat if self.log.d_hat is not None else np.zeros((1, n))  # unused
         self.std = np.zeros(0) if sensors is None else sensors._std
         per = evaluations(cfg, arm)
@@ -417,12 +412,10 @@ def _run_in_step(ext: Any, s: Any, make: Callable[..., KernelArm], rows: int,
     keys = [_ref_key(ref) for ref in s.rlist]
     refs: dict[Any, np.ndarray] = {}  # arms following equal references share one buffer
     runs: list[KernelArm] = []
-    block = None
+    blocks = [np.empty((min(BLOCK_ARMS, s.nB - b0), len(LOG_FIELDS), s.cfg.n_rows, s.nv))
+              for b0 in range(0, s.nB, BLOCK_ARMS)]
     for b in range(s.nB):
-        if LOG_LAYOUT == "fields" and b % BLOCK_ARMS == 0:
-            block = np.empty((min(BLOCK_ARMS, s.nB - b), len(LOG_FIELDS), s.cfg.n_rows, s.nv))
-        runs.append(make(b, rows, refs.get(keys[b]),
-                         None if block is None else block[b % BLOCK_ARMS]))
+        runs.append(make(b, rows, refs.get(keys[b]), blocks[b // BLOCK_ARMS][b % BLOCK_ARMS]))
         refs.setdefault(keys[b], runs[-1].ref)
     while True:
         live = [b for b, run in enumerate(runs) if run.running]
