@@ -12,6 +12,9 @@ from typing import Any
 
 import numpy as np
 
+# the text helpers the fast form did not change, shared rather than copied
+from tddob.judgment.causes import _default, _fmt, _tde
+
 #: multiplicative factors scanned for a boundary (log-spaced, a decade apart, and the
 #: half decades next to the value)
 _FACTORS = np.unique(np.concatenate([np.logspace(-12, 3, 16), [10 ** -0.5, 10 ** 0.5]]))
@@ -35,16 +38,6 @@ def _growth(spec: Any, plant: Any) -> float:
     A = _close(hit[1], hit[2], _controller_blocks(spec, plant)[:4])
     rho = float(np.max(np.abs(np.linalg.eigvals(A))))
     return math.log(rho) / float(spec.T) if rho > 0 else -math.inf
-
-
-def _default(spec: Any, name: str) -> float:
-    """The parameter's default (the LoopSpec's), NaN when it has none."""
-    from dataclasses import fields as dc_fields
-
-    for f in dc_fields(spec):
-        if f.name == name and isinstance(f.default, (int, float)):
-            return float(f.default)
-    return {"alpha (M̂ scale)": 1.0}.get(name, math.nan)
 
 
 def _knobs(spec: Any, plant: Any) -> list[tuple[str, float, Any]]:
@@ -176,10 +169,6 @@ def _combined(spec: Any, plant: Any, rows: list[dict[str, Any]]) -> str:
     return ""
 
 
-def _fmt(x: float) -> str:
-    return f"{x:.3g}"
-
-
 def causes(spec: Any, plant: Any, *, top: int = 3) -> str:
     """One line: the parameters that move the unstable eigenvalue most, each with its
     boundary and verified remedy ('' when the loop is stable)."""
@@ -215,24 +204,6 @@ def causes(spec: Any, plant: Any, *, top: int = 3) -> str:
         text += (f"; the nearest verified remedy: {f['name'].split()[0]} = "
                  f"{_fmt(f['remedy'])} (growth {f['remedy_growth']:+.3g} 1/s)")
     return text
-
-
-def _tde(robot: Any, controller: dict[str, Any], qs: np.ndarray) -> str:
-    from tddob.model.inertia import pencil_eigenvalues
-
-    Mhat = controller.get("Mhat")
-    if controller.get("name") not in ("tddob", "dob") or Mhat is None or np.ndim(Mhat) != 2:
-        return ""
-    lam = np.array([pencil_eigenvalues(robot.mass_matrix(robot.configuration(q)),
-                                       np.asarray(Mhat, float)) for q in qs])
-    lo, hi = float(lam.min()), float(lam.max())
-    r = np.maximum(np.abs(1 - lam[:, 0]), np.abs(1 - lam[:, -1]))
-    if float(r.max()) < 1:
-        return ""
-    return (f"the TDE condition rho(I - M(q)^-1 M̂) < 1 fails: up to {float(r.max()):.3g} "
-            f"(>= 1 at {100 * float(np.mean(r >= 1)):.0f} % of the configurations the run "
-            f"passed; eigenvalues of M^-1 M̂ in [{lo:.3g}, {hi:.3g}]; "
-            f"tddob.model.inertia.tde_safe gives alpha = {(2 - 0.1) / hi:.3g})")
 
 
 def diagnose(robot: Any, controller: dict[str, Any], plant: dict[str, Any], qs: Any,
